@@ -1,0 +1,1 @@
+"""The MuJoCo pick-and-pack cell: scene, robot, suction, episodes, sweeps, video, CLI."""

@@ -1,0 +1,4 @@
+"""Depth images to heightmaps, pick targets and box measurements, with sensor noise.
+
+Plain numpy/OpenCV on arrays: no scene code, so it would run on real RGB-D frames.
+"""
