@@ -1,13 +1,51 @@
-"""`gopt-cell bench` (not implemented yet)."""
+"""`gopt-cell bench SUBJECT`: throughput benchmarks, each living next to the code it measures."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
 
 from policy.errors import InputError
 
-HELP = "bench (not implemented yet)"
+HELP = "benchmark a subject (env, train, cell, perception, video)"
+
+# subject -> (module, function); imported only when asked for
+SUBJECTS: dict[str, tuple[str, str]] = {
+    "env": ("policy.benchmark", "bench_env"),
+    "train": ("policy.benchmark", "bench_train"),
+    "cell": ("cell.benchmark", "bench_cell"),
+    "perception": ("perception.benchmark", "bench_perception"),
+    "video": ("cell.video", "bench_video"),
+}
 
 
-def add_arguments(parser):
-    pass
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("subject", help=f"one of {', '.join(SUBJECTS)}")
+    parser.add_argument("--bin-scale", type=int, default=1, help="Bin-10 S: a (10 S)^3 bin with RS items x S")
+    parser.add_argument("--num-envs", type=int, default=64, help="parallel environments")
+    parser.add_argument("--seconds", type=float, default=3.0, help="measured duration")
+    parser.add_argument("--json", action="store_true", help="print the result as one JSON line")
 
 
-def run(args):
-    raise InputError("'bench' is not implemented yet")
+def _bench_function(subject: str):
+    if subject not in SUBJECTS:
+        raise InputError(f"unknown bench subject '{subject}'; choose from {', '.join(SUBJECTS)}")
+    module, name = SUBJECTS[subject]
+    try:
+        return getattr(importlib.import_module(module), name)
+    except (ImportError, AttributeError):
+        raise InputError(f"bench subject {subject} not available") from None
+
+
+def run(args: argparse.Namespace) -> int:
+    result = _bench_function(args.subject)(args)
+    for key, value in result.items():
+        shown = f"{value:,.1f}" if isinstance(value, float) and abs(value) >= 100 else (
+            f"{value:.4g}" if isinstance(value, float) else value
+        )
+        print(f"{key:>14}: {shown}")
+    if args.json:
+        from cell.cli import print_json
+
+        print_json(result)
+    return 0

@@ -1,13 +1,49 @@
-"""`gopt-cell eval` (not implemented yet)."""
+"""`gopt-cell eval`: a packing policy on a fixed dataset file (Uti, Sta, Num, decision ms)."""
 
+from __future__ import annotations
+
+import argparse
+import sys
+
+from policy.dataset import DEFAULT_DATASET, load_dataset
 from policy.errors import InputError
+from policy.evaluate import evaluate
+from policy.registry import POLICY_NAMES, make_policy
 
-HELP = "eval (not implemented yet)"
-
-
-def add_arguments(parser):
-    pass
+HELP = "evaluate a packing policy on a dataset of item sequences"
 
 
-def run(args):
-    raise InputError("'eval' is not implemented yet")
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--policy", required=True, help=f"one of {', '.join(POLICY_NAMES)}")
+    parser.add_argument("--checkpoint", default=None, help="checkpoint file for a learned policy")
+    parser.add_argument("--dataset", default=str(DEFAULT_DATASET), help="dataset .npz (default: shipped rs10_test)")
+    size = parser.add_mutually_exclusive_group()
+    size.add_argument("--bin-scale", type=int, default=1, help="multiply the bin and every item by S (Bin-10 S)")
+    size.add_argument("--bin-size", type=int, nargs=3, metavar=("L", "W", "H"), help="another bin, items unscaled")
+    parser.add_argument("--instances", type=int, default=None, help="evaluate the first N instances")
+    parser.add_argument("--json", action="store_true", help="print the result as one JSON line")
+
+
+def run(args: argparse.Namespace) -> int:
+    dataset = load_dataset(args.dataset)
+    if args.bin_size is not None:
+        dataset = dataset.with_bin(args.bin_size)
+    else:
+        dataset = dataset.scaled(args.bin_scale)
+    if args.instances is not None:
+        if args.instances > len(dataset.items):
+            raise InputError(f"--instances {args.instances} exceeds the {len(dataset.items)} in {args.dataset}")
+        dataset = dataset.head(args.instances)
+    policy = make_policy(args.policy, args.checkpoint)
+    result = evaluate(policy, dataset, progress=sys.stderr.isatty() or not args.json)
+    L, W, H = result.bin
+    print(f"{'policy':<12}{'bin':<14}{'instances':>10}{'Uti':>9}{'Sta':>8}{'Num':>7}{'decision ms':>13}")
+    print(
+        f"{result.policy:<12}{f'{L}x{W}x{H}':<14}{result.instances:>10}{100 * result.uti:>8.1f}%"
+        f"{result.sta:>8.3f}{result.num:>7.1f}{result.decision_ms:>13.3f}"
+    )
+    if args.json:
+        from cell.cli import print_json
+
+        print_json(result.summary())
+    return 0

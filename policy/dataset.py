@@ -1,0 +1,111 @@
+"""Item-sequence datasets (`.npz`): the fixed test instances every evaluation reads.
+
+Format (SPEC §2): `bin_size` (3,), `items` (n, len, 3) integers, `item_types` (T, 3),
+`seed`, `description`. A bin scale s multiplies the bin and every item, so Bin-10/30/50/100
+use the same sequences.
+"""
+
+from __future__ import annotations
+
+import itertools
+import zipfile
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from policy.errors import InputError
+
+DEFAULT_DATASET = Path(__file__).parent / "data" / "rs10_test.npz"
+REQUIRED_KEYS = ("bin_size", "items")
+
+
+def rs_item_types(scale: int = 1) -> np.ndarray:
+    """The RS item types {1..5}^3 times `scale` (125, 3), in lexicographic order."""
+    return np.array(list(itertools.product(range(1, 6), repeat=3)), np.int32) * int(scale)
+
+
+def check_items_fit(bin_size, items: np.ndarray) -> None:
+    """InputError unless every item fits the bin upright in one of its two orientations."""
+    L, W, H = (int(v) for v in bin_size)
+    if min(L, W, H) <= 0:
+        raise InputError(f"bin size must be positive, got {L}x{W}x{H}")
+    flat = np.asarray(items).reshape(-1, 3)
+    if flat.size and flat.min() <= 0:
+        raise InputError("item dimensions must be positive integers")
+    l, w, h = flat[:, 0], flat[:, 1], flat[:, 2]
+    fits = (h <= H) & (((l <= L) & (w <= W)) | ((w <= L) & (l <= W)))
+    if not fits.all():
+        bad = flat[np.argmin(fits)]
+        raise InputError(f"item {bad[0]}x{bad[1]}x{bad[2]} does not fit in the {L}x{W}x{H} bin")
+
+
+@dataclass(frozen=True)
+class Dataset:
+    """Validated test instances: every item fits `bin_size`."""
+
+    bin_size: tuple[int, int, int]
+    items: np.ndarray  # (n, len, 3) int32
+    item_types: np.ndarray  # (T, 3) int32
+    description: str
+
+    def scaled(self, s: int) -> "Dataset":
+        """Bin-(10 s): bin and items multiplied by s."""
+        if int(s) != s or s <= 0:
+            raise InputError(f"bin scale must be a positive integer, got {s}")
+        s = int(s)
+        return replace(
+            self,
+            bin_size=tuple(v * s for v in self.bin_size),
+            items=self.items * s,
+            item_types=self.item_types * s,
+            description=f"{self.description} (scaled x{s})",
+        )
+
+    def with_bin(self, bin_size) -> "Dataset":
+        """The same items in another bin; InputError if an item cannot fit."""
+        bin_size = tuple(int(v) for v in bin_size)
+        check_items_fit(bin_size, self.items)
+        return replace(self, bin_size=bin_size)
+
+    def head(self, n: int) -> "Dataset":
+        """The first n instances."""
+        if n <= 0:
+            raise InputError(f"number of instances must be positive, got {n}")
+        return replace(self, items=self.items[:n])
+
+
+def load_dataset(path: str | Path = DEFAULT_DATASET) -> Dataset:
+    """Read and validate a dataset file; InputError on any problem."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"dataset file not found: {path}")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            missing = [k for k in REQUIRED_KEYS if k not in data.files]
+            if missing:
+                raise InputError(f"dataset {path} lacks keys: {', '.join(missing)}")
+            bin_size = np.asarray(data["bin_size"])
+            items = np.asarray(data["items"])
+            item_types = np.asarray(data["item_types"]) if "item_types" in data.files else None
+            description = str(data["description"]) if "description" in data.files else path.name
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
+        if isinstance(exc, InputError):
+            raise
+        raise InputError(f"cannot read dataset {path}: {exc}") from None
+    if bin_size.shape != (3,) or not np.issubdtype(bin_size.dtype, np.integer):
+        raise InputError(f"dataset {path}: bin_size must be 3 integers")
+    if items.ndim != 3 or items.shape[2] != 3 or items.shape[0] == 0 or items.shape[1] == 0:
+        raise InputError(f"dataset {path}: items must have shape (n, len, 3), got {items.shape}")
+    if not np.issubdtype(items.dtype, np.integer):
+        raise InputError(f"dataset {path}: items must be integers")
+    check_items_fit(bin_size, items)
+    items = items.astype(np.int32)
+    if item_types is None or item_types.ndim != 2 or item_types.shape[1:] != (3,):
+        item_types = np.unique(items.reshape(-1, 3), axis=0)
+    return Dataset(
+        bin_size=tuple(int(v) for v in bin_size),
+        items=items,
+        item_types=item_types.astype(np.int32),
+        description=description,
+    )

@@ -1,0 +1,83 @@
+"""Evaluate a policy on a dataset file: Uti, Sta, Num and decision time (SPEC §2 metrics).
+
+Each instance is packed one item at a time, exactly as the robot loop does: one state,
+batch of one. The decision time is build_observation + policy.select, the latency the
+cell sees per item.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from tqdm import tqdm
+
+from policy.dataset import Dataset
+from policy.observation import build_observation, decode_action
+from policy.packing import place
+from policy.registry import Policy
+
+
+@dataclass(frozen=True)
+class EvalResult:
+    policy: str
+    bin: tuple[int, int, int]
+    instances: int
+    uti: float  # mean final volume ratio
+    sta: float  # standard deviation of the final ratio across instances
+    num: float  # mean number of packed items
+    decision_ms: float  # median per-decision latency
+    utilizations: np.ndarray
+    items_packed: np.ndarray
+
+    def summary(self) -> dict:
+        """The `gopt-cell eval --json` record."""
+        return {
+            "policy": self.policy,
+            "bin": list(self.bin),
+            "instances": self.instances,
+            "uti": self.uti,
+            "sta": self.sta,
+            "num": self.num,
+            "decision_ms": self.decision_ms,
+        }
+
+
+def pack_instance(policy: Policy, bin_size, sequence: np.ndarray, times: list[float]) -> tuple[float, int]:
+    """Pack one sequence until an item fits nowhere; returns (utilization, items packed)."""
+    L, W, H = bin_size
+    hm = np.zeros((L, W), np.int32)
+    volume = 0
+    packed = 0
+    for item in sequence:
+        t0 = time.perf_counter()
+        obs = build_observation(hm, bin_size, item)
+        if not obs.action_mask.any():
+            break
+        action = policy.select(obs)
+        times.append(time.perf_counter() - t0)
+        p = decode_action(obs, action)
+        place(hm, p.x, p.y, p.l, p.w, p.z, p.h)
+        volume += p.l * p.w * p.h
+        packed += 1
+    return volume / float(L * W * H), packed
+
+
+def evaluate(policy: Policy, dataset: Dataset, progress: bool = True) -> EvalResult:
+    times: list[float] = []
+    utis = np.zeros(len(dataset.items))
+    nums = np.zeros(len(dataset.items), np.int64)
+    for i, seq in enumerate(tqdm(dataset.items, desc=f"eval {policy.name}", unit="inst", disable=not progress)):
+        utis[i], nums[i] = pack_instance(policy, dataset.bin_size, seq, times)
+    return EvalResult(
+        policy=policy.name,
+        bin=dataset.bin_size,
+        instances=len(dataset.items),
+        uti=float(utis.mean()),
+        sta=float(utis.std()),
+        num=float(nums.mean()),
+        decision_ms=float(np.median(times) * 1e3) if times else float("nan"),
+        utilizations=utis,
+        items_packed=nums,
+    )

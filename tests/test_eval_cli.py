@@ -1,0 +1,72 @@
+"""`gopt-cell eval` end to end, and its answers to bad input (one stderr line, exit 2)."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+
+def gopt_cell(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "cell", *args], capture_output=True, text=True, cwd=cwd)
+
+
+def test_eval_json(tmp_path):
+    r = gopt_cell("eval", "--policy", "bestfit", "--instances", "5", "--json")
+    assert r.returncode == 0, r.stderr
+    result = json.loads(r.stdout.strip().splitlines()[-1])
+    assert set(result) >= {"policy", "bin", "instances", "uti", "sta", "num", "decision_ms"}
+    assert result["policy"] == "bestfit" and result["bin"] == [10, 10, 10] and result["instances"] == 5
+    assert 0.3 < result["uti"] < 1.0 and result["num"] > 10
+    r = gopt_cell("eval", "--policy", "bestfit", "--instances", "5", "--bin-scale", "3", "--json")
+    scaled = json.loads(r.stdout.strip().splitlines()[-1])
+    assert scaled["bin"] == [30, 30, 30] and scaled["instances"] == 5
+
+
+@pytest.fixture(scope="module")
+def bad_files(tmp_path_factory):
+    d = tmp_path_factory.mktemp("bad")
+    (d / "garbage.npz").write_bytes(b"not a zip file")
+    np.savez(d / "nokeys.npz", something=np.zeros(3))
+    np.savez(d / "shape.npz", bin_size=np.array([10, 10, 10]), items=np.ones((4, 3), np.int16))
+    np.savez(d / "toobig.npz", bin_size=np.array([10, 10, 10]), items=np.full((2, 3, 3), 11, np.int16))
+    return d
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--bin-size", "0", "10", "10"], "bin size must be positive"),
+        (["--bin-size", "3", "3", "3"], "does not fit"),
+        (["--bin-scale", "0"], "bin scale must be a positive"),
+        (["--dataset", "{d}/missing.npz"], "not found"),
+        (["--dataset", "{d}/garbage.npz"], "cannot read dataset"),
+        (["--dataset", "{d}/nokeys.npz"], "lacks keys"),
+        (["--dataset", "{d}/shape.npz"], "must have shape"),
+        (["--dataset", "{d}/toobig.npz"], "does not fit"),
+        (["--policy", "nope"], "unknown policy"),
+        (["--instances", "0"], "must be positive"),
+    ],
+)
+def test_bad_input(bad_files, args, message):
+    args = [a.format(d=bad_files) for a in args]
+    if "--policy" not in args:
+        args = ["--policy", "bestfit", *args]
+    r = gopt_cell("eval", *args)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in r.stderr
+    assert message in lines[0]
+
+
+def test_bench_unknown_subject():
+    r = gopt_cell("bench", "nothing")
+    assert r.returncode == 2 and "unknown bench subject" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_bench_env_json():
+    r = gopt_cell("bench", "env", "--seconds", "0.2", "--num-envs", "4", "--json")
+    assert r.returncode == 0, r.stderr
+    result = json.loads(r.stdout.strip().splitlines()[-1])
+    assert result["bin"] == [10, 10, 10] and result["steps"] > 0 and result["steps_per_s"] > 0
