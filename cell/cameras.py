@@ -1,0 +1,87 @@
+"""Depth (and RGB) frames from named MuJoCo cameras, as plain `perception.camera` arrays.
+
+MuJoCo cameras look along their -z axis with +y up; perception uses the RGB-D driver
+convention (z forward, y down), so the pose is flipped here once:
+R_cv = cam_xmat @ diag(1, -1, -1). Depth from `mujoco.Renderer` is already metric
+along the optical axis; pixels where nothing was hit (at the far clip plane) are
+reported missing (0), as a real sensor reports out-of-range pixels.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from perception.camera import DepthFrame, Intrinsics, Pose
+from policy.errors import InputError
+
+_GL_TO_CV = np.diag([1.0, -1.0, -1.0])
+
+
+def camera_id(model: mujoco.MjModel, name: str) -> int:
+    cam = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, name)
+    if cam < 0:
+        raise InputError(f"no camera named {name!r} in the scene")
+    return cam
+
+
+def camera_intrinsics(model: mujoco.MjModel, cam: int, width: int, height: int) -> Intrinsics:
+    """Intrinsics of a fovy camera rendered at width x height (f = (h/2) / tan(fovy/2))."""
+    if np.any(model.cam_sensorsize[cam] > 0):
+        raise InputError("cameras with sensorsize/focal are not supported; give the camera a fovy")
+    return Intrinsics.from_fovy(float(model.cam_fovy[cam]), width, height)
+
+
+def camera_pose(data: mujoco.MjData, cam: int) -> Pose:
+    """Camera -> world in the z-forward, y-down convention."""
+    return Pose(data.cam_xmat[cam].reshape(3, 3) @ _GL_TO_CV, data.cam_xpos[cam].copy())
+
+
+class CameraRenderer:
+    """Renders frames from one model; keeps one `mujoco.Renderer` per image size."""
+
+    def __init__(self, model: mujoco.MjModel) -> None:
+        self.model = model
+        self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
+        self._option = mujoco.MjvOption()
+        self._option.sitegroup[:] = 0  # sites are markers, not surfaces a sensor sees
+        self._far = float(model.vis.map.zfar * model.stat.extent)
+
+    def _renderer(self, width: int, height: int) -> mujoco.Renderer:
+        key = (width, height)
+        if key not in self._renderers:
+            g = self.model.vis.global_
+            if width > g.offwidth or height > g.offheight:
+                raise InputError(
+                    f"camera image {width}x{height} exceeds the offscreen buffer "
+                    f"{g.offwidth}x{g.offheight}; raise <visual><global offwidth offheight>"
+                )
+            self._renderers[key] = mujoco.Renderer(self.model, height=height, width=width)
+        return self._renderers[key]
+
+    def render(
+        self, data: mujoco.MjData, camera: str, width: int, height: int, rgb: bool = False
+    ) -> DepthFrame:
+        """Depth frame (metres, 0 where nothing was hit) of `camera` in the current state."""
+        cam = camera_id(self.model, camera)
+        r = self._renderer(width, height)
+        r.update_scene(data, camera=cam, scene_option=self._option)
+        r.enable_depth_rendering()
+        depth = r.render().astype(np.float32)
+        r.disable_depth_rendering()
+        depth[depth >= 0.999 * self._far] = 0.0
+        color = None
+        if rgb:
+            color = r.render().copy()
+        return DepthFrame(
+            depth=depth,
+            intrinsics=camera_intrinsics(self.model, cam, width, height),
+            pose=camera_pose(data, cam),
+            rgb=color,
+            name=camera,
+        )
+
+    def close(self) -> None:
+        for r in self._renderers.values():
+            r.close()
+        self._renderers.clear()

@@ -1,0 +1,262 @@
+"""Packing-bin heightmap on the planning grid from one overhead depth frame.
+
+Pipeline: points in the bin frame -> median filter on their heights (drops speckle and
+depth noise, keeps edges) -> drop steep points (box sides and wall faces say nothing
+about the height of a top) and points within a margin of the walls -> per-cell
+maximum -> occlusion bound -> integer cells. Several views fuse per cell (below).
+
+Ground-truth rule this reproduces: a cell's height is the highest surface over any
+part of the cell's square (not just its centre), so a box planned on a cell never
+meets an edge that pokes into it.
+
+Occlusion (one camera): the only places a single view cannot see are the volumes
+behind occluding edges, i.e. below the camera rays that graze an edge and continue
+past it. For every edge pixel the ray is extended beyond its hit point and the
+height of that ray is rasterised over the cells it passes; a cell is reported at
+least that high. Anything hidden there is lower than the ray, so an occluded cell
+is never reported lower than the truth. A cell without points (missing pixels, the
+wall band) is also at least as high as its observed neighbours; one that neither a ray
+nor a nearby observed cell explains is reported full (the bin height). The bin walls
+are occluders too when the camera is outside the footprint; their shadow is computed
+from the known wall height.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from typing import Sequence
+
+import cv2
+import numpy as np
+from numba import njit
+
+from perception.camera import DepthFrame, Pose, valid_depth
+from perception.surface import surface_points
+
+
+@dataclass(frozen=True)
+class BinGrid:
+    """A bin as the planner sees it: pose of its inner front-left-bottom corner
+    (x along the length, y along the width, z up) and inner size in metres."""
+
+    pose: Pose
+    inner_size: tuple[float, float, float] = (0.56, 0.365, 0.21)
+    cell: float = 0.007
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        """Grid (L, W, H) in cells: whole cells that fit inside the bin."""
+        return tuple(int(np.floor(s / self.cell + 1e-6)) for s in self.inner_size)  # type: ignore[return-value]
+
+
+@dataclass(frozen=True)
+class HeightmapConfig:
+    """Parameters of the depth -> heightmap pipeline (all settable from the cell config)."""
+
+    median_px: int = 5  # median filter aperture on the point heights (0, 3 or 5)
+    median_max_change_m: float = 0.01  # larger changes are steps, not noise: kept as seen
+    max_above_rim_m: float = 0.1  # higher points are not bin content (arm, wrong camera)
+    steep_slope: float = 2.0  # |dz| / |dxy| above which a point lies on a side face
+    # points this close to an inner wall are the wall (shifted by calibration error), not
+    # content: about 3 sigma of the nominal calibration's lateral error at 1 m. A smaller
+    # margin shows walls inside the bin (safe, costs border cells); cells in the band
+    # take their neighbours' heights
+    wall_margin_m: float = 0.006
+    edge_step_m: float = 0.002  # height step between neighbours that makes an occluding edge
+    ceil_tolerance: float = 0.05  # cells: height h -> ceil(h / cell - tol)
+    fill_iterations: int = 2  # cells without points take seen neighbours' heights this far
+    min_coverage: float = 0.5  # fraction of cells observed for the heightmap to be valid
+
+
+@dataclass(frozen=True)
+class HeightmapResult:
+    """Measured heightmap. `ok` False means do not plan on it; then `heightmap` is full
+    (all cells at the bin height) so a caller that ignores the flag still places nothing."""
+
+    ok: bool
+    reason: str
+    heightmap: np.ndarray  # (L, W) int32 cells
+    heights_m: np.ndarray  # (L, W) float64, conservative surface height per cell
+    observed: np.ndarray  # (L, W) bool, at least one point of a top surface fell in the cell
+    occluded: np.ndarray  # (L, W) bool, raised (or filled) by the occlusion rule
+    coverage: float  # fraction of observed cells
+
+
+def heights_to_cells(heights_m: np.ndarray, cell: float, max_cells: int, tol: float) -> np.ndarray:
+    """Round up to whole cells (a box planned on it clears the surface), with a tolerance
+    of `tol` cells so float noise on an exact multiple does not add a cell."""
+    cells = np.ceil(np.asarray(heights_m) / cell - tol)
+    return np.clip(cells, 0, max_cells).astype(np.int32)
+
+
+def _invalid(grid: BinGrid, reason: str) -> HeightmapResult:
+    L, W, H = grid.shape
+    return HeightmapResult(
+        ok=False,
+        reason=reason,
+        heightmap=np.full((L, W), H, dtype=np.int32),
+        heights_m=np.full((L, W), grid.inner_size[2]),
+        observed=np.zeros((L, W), dtype=bool),
+        occluded=np.ones((L, W), dtype=bool),
+        coverage=0.0,
+    )
+
+
+@njit(cache=True, nogil=True)
+def _bin_and_shadow(xyz, steep, cam, cell, L, W, margin, z_max, edge_step):  # pragma: no cover - compiled
+    """Per-cell max height of top-surface points, and per-cell max height of the rays
+    extended past occluding edges (a pixel above a 4-neighbour by `edge_step`, or next
+    to a missing one). Rays are sampled every quarter cell; a segment's end cells get
+    the height at its start, an upper bound of the ray over the segment."""
+    h, w = steep.shape
+    measured = np.full((L, W), -np.inf)
+    shadow = np.full((L, W), -np.inf)
+    x_hi = L * cell - margin
+    y_hi = W * cell - margin
+    step = cell / 4.0
+    max_steps = int(np.ceil(max(L, W) * cell / step))
+    for i in range(h):
+        for j in range(w):
+            z = xyz[2, i, j]
+            if not np.isfinite(z) or steep[i, j]:
+                continue
+            x = xyz[0, i, j]
+            y = xyz[1, i, j]
+            if not (margin < x < x_hi and margin < y < y_hi):
+                continue  # walls and outside; the walls' own shadow is computed exactly
+            if z < z_max:
+                ix = min(int(x / cell), L - 1)
+                iy = min(int(y / cell), W - 1)
+                measured[ix, iy] = max(measured[ix, iy], max(z, 0.0))
+            if z <= 0.0:
+                continue
+            edge = False
+            for di, dj in ((0, 1), (1, 0), (0, -1), (-1, 0)):
+                a, b = i + di, j + dj
+                if 0 <= a < h and 0 <= b < w:
+                    zn = xyz[2, a, b]
+                    if not np.isfinite(zn) or z - zn > edge_step:
+                        edge = True
+                        break
+            if not edge:
+                continue
+            dx, dy, dz = x - cam[0], y - cam[1], z - cam[2]
+            dxy = np.hypot(dx, dy)
+            if dz >= 0.0 or dxy <= 1e-9:
+                continue
+            dlam = step / dxy
+            n = min(int(np.ceil(z / (-dz) / dlam)) + 1, max_steps)
+            px, py, ph = int(np.floor(x / cell)), int(np.floor(y / cell)), z
+            for k in range(1, n + 1):
+                lam = k * dlam
+                cx = int(np.floor((x + dx * lam) / cell))
+                cy = int(np.floor((y + dy * lam) / cell))
+                for qx, qy in ((px, py), (cx, cy)):
+                    if 0 <= qx < L and 0 <= qy < W and ph > shadow[qx, qy]:
+                        shadow[qx, qy] = ph
+                px, py, ph = cx, cy, z + dz * lam
+                if ph <= 0.0:
+                    break
+    return measured, shadow
+
+
+def _wall_shadow(cam: np.ndarray, grid: BinGrid) -> np.ndarray:
+    """Height hidden behind the bin walls (top at the bin height) from a camera at `cam`
+    (bin frame); zero everywhere when the camera is above the footprint."""
+    L, W, _ = grid.shape
+    c = grid.cell
+    wall_h = grid.inner_size[2]
+    shadow = np.zeros((L, W))
+    for axis, n, extent in ((0, L, L * c), (1, W, W * c)):
+        lo = np.arange(n) * c  # lower edge of each cell along this axis
+        for wall, cell_near in ((0.0, lo), (extent, lo + c)):
+            dist_cam = abs(cam[axis] - wall)
+            if (cam[axis] - wall) * (extent / 2 - wall) > 0 or dist_cam < 1e-9:
+                continue  # camera on the inner side of this wall: it hides nothing
+            dist_cell = np.abs(cell_near - wall)  # the cell's point nearest the wall hides most
+            # a ray from height h at distance d inside crosses the wall plane at
+            # h + (Zc - h) d / (d + dist_cam); hidden while that is below the rim.
+            h = (wall_h * (dist_cell + dist_cam) - cam[2] * dist_cell) / dist_cam
+            h = np.clip(h, 0.0, wall_h)
+            shadow = np.maximum(shadow, h[:, None] if axis == 0 else h[None, :])
+    return shadow
+
+
+def _fill_unseen(heights: np.ndarray, known: np.ndarray, iterations: int) -> np.ndarray:
+    """Unknown cells take the highest known 8-neighbour, repeatedly; NaN where none is
+    within `iterations` cells."""
+    h = np.where(known, heights, -np.inf).astype(np.float32)
+    kernel = np.ones((3, 3), np.uint8)
+    for _ in range(iterations):
+        h = np.where(np.isfinite(h), h, cv2.dilate(h, kernel))
+    return np.where(np.isfinite(h), h, np.nan).astype(np.float64)
+
+
+@dataclass(frozen=True)
+class _View:
+    measured: np.ndarray  # max of the points in each cell (-inf: none): the evidence
+    bound: np.ndarray  # conservative height (-inf: unknown), never below the truth
+    coverage: float
+
+
+def _view(frame: DepthFrame, grid: BinGrid, cfg: HeightmapConfig) -> _View:
+    L, W, _ = grid.shape
+    xyz, steep = surface_points(frame, grid.pose, cfg.median_px, cfg.steep_slope, cfg.median_max_change_m)
+    cam = grid.pose.inverse().apply(frame.pose.t)
+    z_max = grid.inner_size[2] + cfg.max_above_rim_m
+    measured, shadow = _bin_and_shadow(
+        xyz, steep, cam, grid.cell, L, W, cfg.wall_margin_m, z_max, cfg.edge_step_m
+    )
+    walls = _wall_shadow(cam, grid)
+    shadow = np.maximum(shadow, np.where(walls > 0.0, walls, -np.inf))
+    return _View(measured, np.maximum(measured, shadow), float(np.isfinite(measured).mean()))
+
+
+def build_heightmap(
+    frames: DepthFrame | Sequence[DepthFrame], grid: BinGrid, cfg: HeightmapConfig = HeightmapConfig()
+) -> HeightmapResult:
+    """Heightmap of the bin seen in one or more frames; flags bad frames, never raises.
+
+    With several views the truth lies between the highest point any view saw and the
+    lowest conservative bound of any view: the fused height is that bound, or the
+    highest point where they disagree (points are evidence), and a cell whose bounds
+    are further apart than the rounding tolerance is occluded (uncertain)."""
+    frames = [frames] if isinstance(frames, DepthFrame) else list(frames)
+    L, W, H = grid.shape
+    views, problems = [], []
+    for f in frames:
+        depth = np.asarray(f.depth)
+        if depth.size == 0 or depth.shape != (f.intrinsics.height, f.intrinsics.width):
+            problems.append(f"{f.name or 'frame'}: depth of shape {depth.shape} does not match the camera")
+        elif not valid_depth(depth).any():
+            problems.append(f"{f.name or 'frame'}: no valid depth pixels")
+        else:
+            view = _view(f, grid, cfg)
+            if view.coverage < cfg.min_coverage:
+                problems.append(f"{f.name or 'frame'}: sees only {view.coverage:.0%} of the bin")
+            else:
+                views.append(view)
+    if not views:
+        return _invalid(grid, "; ".join(problems) or "no frames")
+    measured = np.max([v.measured for v in views], axis=0)
+    upper = np.min([np.where(np.isfinite(v.bound), v.bound, np.inf) for v in views], axis=0)
+    known = np.isfinite(upper)
+    observed = np.isfinite(measured)
+    best = np.where(known, np.maximum(upper, measured), -np.inf)
+    # a cell without points may hold more than its shadow explains (masked wall band,
+    # missing pixels): it is at least as high as its seen neighbours too
+    near_seen = _fill_unseen(np.where(observed, best, -np.inf), observed, cfg.fill_iterations)
+    heights = np.where(observed, best, np.fmax(np.where(known, best, np.nan), near_seen))
+    heights = np.where(np.isnan(heights), grid.inner_size[2], heights)  # unseen, unexplained: full
+    with np.errstate(invalid="ignore"):
+        occluded = ~observed | (np.abs(upper - measured) > cfg.ceil_tolerance * grid.cell)
+    return HeightmapResult(
+        ok=True,
+        reason="; ".join(problems),
+        heightmap=heights_to_cells(heights, grid.cell, H, cfg.ceil_tolerance),
+        heights_m=heights,
+        observed=observed,
+        occluded=occluded,
+        coverage=float(observed.mean()),
+    )

@@ -1,0 +1,114 @@
+"""Measure a box held by the suction cup from the up-looking station camera.
+
+Everything happens in the cup (TCP) frame: origin at the centre of the cup's seal on
+the box's top face, z pointing out of the cup into the box, so the box fills
+0 <= z <= height and its bottom face, the one the camera sees, lies at z = height.
+The TCP pose comes from the robot's kinematics, the camera pose from calibration.
+
+- height: the bottom face's distance from the cup plane (median over its pixels);
+- length, width, yaw, offset: a minimum-area rectangle (cv2.minAreaRect) around the
+  bottom face's silhouette, the contour pixels cast onto the face plane. The hull of
+  the contour pixel centres falls short of the true edges by up to one pixel pitch
+  (edges along the pixel grid) and by almost nothing at other yaws, so half a pitch is
+  added to each side length.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from perception.camera import DepthFrame, Pose, pixel_rays, valid_depth
+
+
+@dataclass(frozen=True)
+class MeasureConfig:
+    cup_clearance_m: float = 0.003  # pixels at least this far below the cup plane are box
+    max_box_m: float = 0.4  # and at most this far (beyond is the camera's housing or floor)
+    face_band_m: float = 0.002  # bottom-face pixels lie within this of the face plane
+    min_face_px: int = 100
+
+
+@dataclass(frozen=True)
+class BoxMeasurement:
+    """`ok` False (with `reason`) when no box could be measured; sizes are then 0."""
+
+    ok: bool
+    reason: str
+    length: float = 0.0  # m, the longer side of the bottom face
+    width: float = 0.0  # m
+    height: float = 0.0  # m, from the cup plane to the bottom face
+    yaw: float = 0.0  # rad, angle of the length axis from the cup's x axis, in (-pi/2, pi/2]
+    offset: np.ndarray = field(default_factory=lambda: np.zeros(2))  # m, box centre in the cup's xy plane
+    face_px: int = 0
+
+    def center_in_tcp(self) -> np.ndarray:
+        return np.array([self.offset[0], self.offset[1], self.height / 2.0])
+
+
+def wrap_half_turn(angle: float) -> float:
+    """Angle of an undirected axis, in (-pi/2, pi/2]."""
+    a = (angle + np.pi / 2) % np.pi - np.pi / 2
+    return float(np.pi / 2 if np.isclose(a, -np.pi / 2) else a)
+
+
+def measure_box(frame: DepthFrame, tcp: Pose, cfg: MeasureConfig = MeasureConfig()) -> BoxMeasurement:
+    """Length, width, height, yaw and offset of the box under the cup; never raises on
+    bad frames."""
+    intr = frame.intrinsics
+    depth = np.asarray(frame.depth)
+    if depth.size == 0 or depth.shape != (intr.height, intr.width):
+        return BoxMeasurement(False, f"depth image of shape {depth.shape} does not match the camera")
+    d = np.where(valid_depth(depth), depth, 0.0).astype(np.float32)
+    # z in the cup frame is affine in the depth along each pixel ray: z = s * (a . ray) + b
+    to_tcp = tcp.inverse().compose(frame.pose)
+    a, b = to_tcp.R[2], to_tcp.t[2]
+    u, v = pixel_rays(intr)
+    slope_z = (a[0] * u[None, :] + a[1] * v[:, None] + a[2]).astype(np.float32)
+    z = d * slope_z + np.float32(b)
+    box = (d > 0) & (z > cfg.cup_clearance_m) & (z < cfg.max_box_m)
+    if not box.any():
+        return BoxMeasurement(False, "no box below the cup in the station camera's view")
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(box.astype(np.uint8), connectivity=8)
+    k = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    x0, y0, w, h = (int(stats[k, i]) for i in (cv2.CC_STAT_LEFT, cv2.CC_STAT_TOP, cv2.CC_STAT_WIDTH, cv2.CC_STAT_HEIGHT))
+    if x0 == 0 or y0 == 0 or x0 + w == intr.width or y0 + h == intr.height:
+        return BoxMeasurement(False, "the box reaches the image border; the station camera does not see all of it")
+    roi = (slice(y0, y0 + h), slice(x0, x0 + w))
+    comp = labels[roi] == k
+    zc = z[roi][comp]
+    top = np.percentile(zc, 99.0)
+    height = float(np.median(zc[zc > top - cfg.face_band_m]))
+    # the band follows the depth noise: 3 robust sigmas of the face, at least face_band_m
+    near = zc[np.abs(zc - height) < 5 * cfg.face_band_m]
+    band = max(cfg.face_band_m, 3 * 1.4826 * float(np.median(np.abs(near - np.median(near)))))
+    height = float(np.median(zc[zc > height - band]))
+    face = comp & (np.abs(z[roi] - height) < band)
+    if int(face.sum()) < cfg.min_face_px:
+        return BoxMeasurement(False, f"bottom face too small in the image ({int(face.sum())} px)")
+    contours, _ = cv2.findContours(face.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    cnt = max(contours, key=len).reshape(-1, 2)
+    cu = cnt[:, 0] + x0
+    cv = cnt[:, 1] + y0
+    # cast the contour pixels onto the plane z = height (cup frame): less noisy than depth
+    s = (height - b) / slope_z[cv, cu]
+    cam_pts = np.stack([u[cu] * s, v[cv] * s, s], axis=-1)
+    xy = to_tcp.apply(cam_pts)[:, :2].astype(np.float32)
+    rect = cv2.minAreaRect(xy)
+    (cx, cy), corners = rect[0], cv2.boxPoints(rect)
+    e1, e2 = corners[1] - corners[0], corners[2] - corners[1]
+    if np.linalg.norm(e1) < np.linalg.norm(e2):
+        e1, e2 = e2, e1
+    pitch = float(np.median(s)) / intr.fx
+    return BoxMeasurement(
+        ok=True,
+        reason="",
+        length=float(np.linalg.norm(e1)) + pitch / 2,
+        width=float(np.linalg.norm(e2)) + pitch / 2,
+        height=height,
+        yaw=wrap_half_turn(float(np.arctan2(e1[1], e1[0]))),
+        offset=np.array([cx, cy], dtype=np.float64),
+        face_px=int(face.sum()),
+    )

@@ -1,0 +1,118 @@
+"""Heightmap from rendered depth against the true box poses MuJoCo reports.
+
+Truth rule (benchmarks/perception_scenes.true_heights): a cell is as high as the
+highest box overlapping any part of it. Overlaps thinner than TAU (2 mm, two of the
+camera's ~1.1 mm pixels: a box corner's tip that thin is one or two pixels) are
+ambiguous: there a cell may read either the height with footprints shrunk by TAU or
+the strict one.
+"""
+
+import sys
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from benchmarks import perception_scenes as ps  # noqa: E402
+from cell.cameras import CameraRenderer  # noqa: E402
+from perception.camera import DepthFrame, Pose  # noqa: E402
+from perception.heightmap import HeightmapConfig, build_heightmap, heights_to_cells  # noqa: E402
+
+TAU = 0.002
+CFG = HeightmapConfig()
+
+
+def render(scene, cameras=("overhead",)):
+    model = mujoco.MjModel.from_xml_string(scene.xml)
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    renderer = CameraRenderer(model)
+    frames = [renderer.render(data, c, ps.WIDTH, ps.HEIGHT) for c in cameras]
+    renderer.close()
+    truth = ps.boxes_from_sim(model, data, scene.grid.pose)
+    return frames, truth
+
+
+def truth_cells(truth, grid, eps=0.0):
+    return heights_to_cells(ps.true_heights(truth, grid, eps), grid.cell, grid.shape[2], CFG.ceil_tolerance)
+
+
+SCENES = {
+    "nadir": dict(bin_yaw=0.0, offset=(0.0, 0.0)),
+    "rotated-bin": dict(bin_yaw=0.3, offset=(0.0, 0.0)),
+    "oblique": dict(bin_yaw=-0.2, offset=(0.12, 0.06)),
+}
+
+
+@pytest.mark.parametrize("name", SCENES)
+def test_heightmap_equals_truth_on_visible_cells_and_never_below_it(name):
+    spec = SCENES[name]
+    grid = ps.default_grid(spec["bin_yaw"])
+    boxes = ps.random_bin_boxes(np.random.default_rng(list(SCENES).index(name)), grid, 14)
+    assert len(boxes) >= 12
+    (frame,), truth = render(ps.bin_scene(grid, boxes, cameras={"overhead": spec["offset"]}))
+    res = build_heightmap(frame, grid, CFG)
+    assert res.ok, res.reason
+    assert res.heightmap.shape == (80, 52) and res.heightmap.dtype == np.int32
+    strict, shrunk = truth_cells(truth, grid), truth_cells(truth, grid, -TAU)
+    visible = ~res.occluded
+    assert visible.mean() > 0.6
+    correct = (res.heightmap >= shrunk) & (res.heightmap <= strict)
+    assert correct[visible].mean() >= 0.99
+    assert np.all(res.heightmap[res.occluded] >= shrunk[res.occluded])
+    # away from edges the float heights are the top surfaces (up to a shadow bound
+    # within the rounding tolerance, below which a cell is not called occluded)
+    exact = ps.true_heights(truth, grid)
+    inner = visible & (ps.true_heights(truth, grid, -grid.cell) == ps.true_heights(truth, grid, grid.cell)) & (exact > 0)
+    assert inner.sum() > 500
+    assert np.abs(res.heights_m[inner] - exact[inner]).max() < CFG.ceil_tolerance * grid.cell + 1e-4
+
+
+def test_a_second_view_shrinks_the_occluded_area_and_stays_conservative():
+    grid = ps.default_grid(0.0)
+    boxes = ps.random_bin_boxes(np.random.default_rng(7), grid, 14)
+    scene = ps.bin_scene(grid, boxes, cameras={"left": (-0.15, 0.0), "right": (0.15, 0.0)})
+    (f1, f2), truth = render(scene, cameras=("left", "right"))
+    one = build_heightmap(f1, grid, CFG)
+    both = build_heightmap([f1, f2], grid, CFG)
+    assert both.ok
+    assert both.occluded.mean() < 0.7 * one.occluded.mean()
+    strict, shrunk = truth_cells(truth, grid), truth_cells(truth, grid, -TAU)
+    assert np.all(both.heightmap[both.occluded] >= shrunk[both.occluded])
+    correct = (both.heightmap >= shrunk) & (both.heightmap <= strict)
+    assert correct[~both.occluded].mean() >= 0.99
+
+
+def test_empty_bin_is_flat():
+    grid = ps.default_grid(0.0)
+    (frame,), _ = render(ps.bin_scene(grid, []))
+    res = build_heightmap(frame, grid, CFG)
+    assert res.ok and res.coverage > 0.99
+    assert np.all(res.heightmap == 0) and not res.occluded.any()
+
+
+def test_bad_frames_are_flagged_with_a_full_heightmap():
+    grid = ps.default_grid(0.0)
+    (frame,), _ = render(ps.bin_scene(grid, []))
+    looking_up = DepthFrame(frame.depth, frame.intrinsics, Pose(np.eye(3), frame.pose.t))
+    elsewhere = DepthFrame(frame.depth, frame.intrinsics, Pose(frame.pose.R, frame.pose.t + [3.0, 0.0, 0.0]))
+    bad = {
+        "looking-up": looking_up,
+        "empty": DepthFrame(np.zeros((0, 0), np.float32), frame.intrinsics, frame.pose),
+        "all-nan": DepthFrame(np.full_like(frame.depth, np.nan), frame.intrinsics, frame.pose),
+        "elsewhere": elsewhere,
+    }
+    for name, f in bad.items():
+        res = build_heightmap(f, grid, CFG)
+        assert not res.ok and res.reason, name
+        assert np.all(res.heightmap == grid.shape[2]) and res.occluded.all(), name
+    assert not build_heightmap([], grid, CFG).ok
+
+
+def test_rounding_up_to_whole_cells_with_a_tolerance():
+    c = 0.007
+    h = np.array([0.0, 3 * c, 3 * c + 1e-4, 3 * c + 0.001, -0.002, 1.0])
+    np.testing.assert_array_equal(heights_to_cells(h, c, 30, 0.05), [0, 3, 3, 4, 0, 30])

@@ -1,0 +1,86 @@
+"""Pick detection in a rendered source bin against the box poses MuJoCo reports."""
+
+import sys
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from benchmarks import perception_scenes as ps  # noqa: E402
+from cell.cameras import CameraRenderer  # noqa: E402
+from perception.camera import DepthFrame, Pose  # noqa: E402
+from perception.heightmap import BinGrid  # noqa: E402
+from perception.picking import PickConfig, choose_pick  # noqa: E402
+
+CFG = PickConfig()
+
+
+def source_grid(yaw=0.0):
+    return BinGrid(Pose(ps.yaw_matrix(yaw), np.array([0.0, 0.5, 0.05])), (0.45, 0.35, 0.25))
+
+
+def render(grid, boxes_bin):
+    scene = ps.bin_scene(grid, boxes_bin)
+    model = mujoco.MjModel.from_xml_string(scene.xml)
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    renderer = CameraRenderer(model)
+    frame = renderer.render(data, "overhead", ps.WIDTH, ps.HEIGHT)
+    renderer.close()
+    return frame, ps.boxes_from_sim(model, data, grid.pose)
+
+
+def box_under(point_bin, boxes, tol=0.002):
+    """Index of the box whose top face contains the point, or None."""
+    for i, b in enumerate(boxes):
+        q = ps.yaw_matrix(b.yaw).T @ (point_bin - b.center)
+        if abs(q[0]) <= b.half[0] and abs(q[1]) <= b.half[1] and abs(q[2] - b.half[2]) < tol:
+            return i
+    return None
+
+
+@pytest.mark.parametrize("seed", [0, 1, 3])
+def test_pick_point_lies_on_the_highest_box_top_with_the_cup_on_it(seed):
+    grid = source_grid(0.2 * seed)
+    # the tallest box stands against a wall and is too narrow to keep the cup off it
+    wall_box = ps.SceneBox(np.array([0.022, 0.2, 0.125]), 0.0, np.array([0.021, 0.06, 0.125]))
+    boxes = ps.random_bin_boxes(np.random.default_rng(seed), grid, 12, existing=(wall_box,))
+    frame, truth = render(grid, boxes)
+    res = choose_pick(frame, grid, CFG)
+    assert res.ok, res.reason
+    p = grid.pose.inverse().apply(res.target.position)
+    i = box_under(p, truth)
+    assert i is not None, "pick point is not on any box's top face"
+    chosen = truth[i]
+    assert i != 0, "picked the box against the wall"
+    others = [b.top for b in truth[1:]]
+    assert chosen.top >= max(others) - 0.005
+    # the cup's seal disk lies on the face
+    q = ps.yaw_matrix(chosen.yaw).T @ (p - chosen.center)
+    assert np.all(np.abs(q[:2]) <= chosen.half[:2] - CFG.cup_radius_m + 1e-3)
+    # yaw: the face's long side, approach straight down onto a level face
+    long_axis = chosen.yaw + (0.0 if chosen.half[0] >= chosen.half[1] else np.pi / 2) + 0.2 * seed
+    d = (res.target.yaw - long_axis + np.pi / 2) % np.pi - np.pi / 2
+    assert abs(np.degrees(d)) < 1.0
+    np.testing.assert_allclose(res.target.approach, [0, 0, -1], atol=0.01)
+
+
+def test_nothing_to_pick_is_a_result():
+    grid = source_grid()
+    frame, _ = render(grid, [])
+    res = choose_pick(frame, grid, CFG)
+    assert not res.ok and res.target is None and "no box" in res.reason
+    blank = DepthFrame(np.full_like(frame.depth, np.nan), frame.intrinsics, frame.pose)
+    assert not choose_pick(blank, grid, CFG).ok
+    assert not choose_pick(DepthFrame(np.zeros((0, 0)), frame.intrinsics, frame.pose), grid, CFG).ok
+
+
+def test_a_lone_box_against_the_wall_cannot_be_picked():
+    grid = source_grid()
+    frame, _ = render(grid, [ps.SceneBox(np.array([0.024, 0.2, 0.1]), 0.0, np.array([0.023, 0.06, 0.1]))])
+    res = choose_pick(frame, grid, CFG)
+    # the cup either reaches the wall or has the wall's rim standing over it
+    assert not res.ok and ("wall" in res.reason or "higher" in res.reason)
