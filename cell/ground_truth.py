@@ -1,0 +1,75 @@
+"""Ground truth of the packing bin from the simulator's true box poses: what every
+measured or planned quantity of an episode is judged against.
+
+- `true_heightmap`: per grid cell, the highest true box surface over any part of the
+  cell's square (perception's rule), in metres above the bin floor. Exact: each box's
+  footprint is the convex hull of its 8 corners projected on the floor, tested against
+  each cell square with the separating-axis theorem (touching edges do not count).
+- `fully_inside`: every corner of the box within the bin's inner walls, floor and rim.
+- `true_utilization`: volume of the boxes fully inside / the bin's inner volume.
+"""
+
+from __future__ import annotations
+
+import cv2
+import mujoco
+import numpy as np
+
+from cell.sim import BinFrame, TrueBox
+
+TOUCH_M = 1e-4  # overlaps thinner than this (an edge on a cell boundary) do not count
+INSIDE_TOL_M = 1e-3  # corners may touch a wall within this
+
+
+def box_corners(box: TrueBox) -> np.ndarray:
+    """(8, 3) world corners of a box."""
+    rot = np.zeros(9)
+    mujoco.mju_quat2Mat(rot, box.quat)
+    signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
+    return box.pos + (signs * box.size / 2) @ rot.reshape(3, 3).T
+
+
+def _cells_under(hull: np.ndarray, cell: float, shape: tuple[int, int]) -> tuple[slice, slice, np.ndarray]:
+    """Cells (within a bounding window) whose squares overlap the convex polygon `hull` (k, 2)."""
+    lo = np.clip(np.floor(hull.min(axis=0) / cell).astype(int), 0, shape)
+    hi = np.clip(np.ceil(hull.max(axis=0) / cell).astype(int), 0, shape)
+    win = (slice(lo[0], hi[0]), slice(lo[1], hi[1]))
+    cx = (np.arange(lo[0], hi[0]) + 0.5) * cell
+    cy = (np.arange(lo[1], hi[1]) + 0.5) * cell
+    centres = np.stack(np.meshgrid(cx, cy, indexing="ij"), axis=-1)
+    edges = np.roll(hull, -1, axis=0) - hull
+    normals = np.stack([-edges[:, 1], edges[:, 0]], axis=1)
+    normals = normals[np.linalg.norm(normals, axis=1) > 1e-12]
+    axes = np.concatenate([np.eye(2), normals / np.linalg.norm(normals, axis=1, keepdims=True)])
+    overlap = np.ones(centres.shape[:2], bool)
+    for a in axes:
+        proj = hull @ a
+        c = centres @ a
+        half = 0.5 * cell * (abs(a[0]) + abs(a[1]))
+        overlap &= (c + half > proj.min() + TOUCH_M) & (c - half < proj.max() - TOUCH_M)
+    return win[0], win[1], overlap
+
+
+def true_heightmap(boxes: list[TrueBox], frame: BinFrame) -> np.ndarray:
+    """(L, W) metres: the highest true surface over each cell of the packing-bin grid."""
+    L, W, _ = frame.grid
+    heights = np.zeros((L, W))
+    for box in boxes:
+        if box.location != "packing":
+            continue
+        corners = box_corners(box) - frame.origin
+        hull = cv2.convexHull(corners[:, :2].astype(np.float32)).reshape(-1, 2).astype(float)
+        sx, sy, under = _cells_under(hull, frame.cell, (L, W))
+        window = heights[sx, sy]
+        window[under] = np.maximum(window[under], corners[:, 2].max())
+    return heights
+
+
+def fully_inside(box: TrueBox, frame: BinFrame) -> bool:
+    local = box_corners(box) - frame.origin
+    return bool(np.all(local >= -INSIDE_TOL_M) and np.all(local <= frame.inner_size + INSIDE_TOL_M))
+
+
+def true_utilization(boxes: list[TrueBox], frame: BinFrame) -> float:
+    inside = sum(float(np.prod(b.size)) for b in boxes if b.location == "packing" and fully_inside(b, frame))
+    return inside / float(np.prod(frame.inner_size))

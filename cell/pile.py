@@ -1,0 +1,100 @@
+"""Drop the boxes into the source bin, a few at a time, and let physics settle them.
+
+Part of building the scene (before the cell starts): boxes wait in a parking row on
+the floor, each wave of `WAVE` boxes is put above the current pile top with a random
+orientation, and physics (`mj_step`) does the rest. Boxes that bounce out of the bin
+are dropped again. The result depends only on the generator state.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from cell.config import CellConfig
+
+WAVE = 4
+WAVE_TIME = 0.35  # s of physics per wave
+REST_SPEED = 0.002  # m/s: the pile counts as settled below this
+MAX_REDROPS = 3
+
+
+def random_quat(rng: np.random.Generator) -> np.ndarray:
+    """A uniformly random rotation (Shoemake)."""
+    u1, u2, u3 = rng.random(3)
+    a, b = np.sqrt(1 - u1), np.sqrt(u1)
+    return np.array([a * np.sin(2 * np.pi * u2), a * np.cos(2 * np.pi * u2), b * np.sin(2 * np.pi * u3), b * np.cos(2 * np.pi * u3)])
+
+
+class PileDropper:
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, config: CellConfig, box_bodies: list[int]):
+        self.model, self.data, self.config = model, data, config
+        self.bodies = box_bodies
+        self.qadr = [model.jnt_qposadr[model.body_jntadr[b]] for b in box_bodies]
+        self.vadr = [model.jnt_dofadr[model.body_jntadr[b]] for b in box_bodies]
+        self.radius = [float(np.linalg.norm(model.geom_size[model.body_geomadr[b]])) for b in box_bodies]
+        src = config.bins.source
+        self.center = np.array(src.center_xy)
+        self.inner = np.array(src.inner_size)
+        self.floor_z = config.bins.table_height + src.floor_thickness
+
+    def _set_pose(self, i: int, pos: np.ndarray, quat: np.ndarray) -> None:
+        a, v = self.qadr[i], self.vadr[i]
+        self.data.qpos[a : a + 3], self.data.qpos[a + 3 : a + 7] = pos, quat
+        self.data.qvel[v : v + 6] = 0.0
+
+    def _park(self) -> None:
+        for i, r in enumerate(self.radius):
+            x = -self.config.physics.scene_half_width + 0.2 + 0.25 * (i % 8)
+            y = -1.0 + 0.25 * (i // 8)
+            self._set_pose(i, np.array([x, y, 0.0 + r]), np.array([1.0, 0, 0, 0]))
+
+    def _pile_top(self, dropped: list[int]) -> float:
+        tops = [self.data.xpos[self.bodies[i]][2] + self.radius[i] for i in dropped if self.in_bin(i)]
+        return max([self.floor_z, *tops])
+
+    def in_bin(self, i: int) -> bool:
+        p = self.data.xpos[self.bodies[i]]
+        inside_xy = np.all(np.abs(p[:2] - self.center) < self.inner[:2] / 2)
+        return bool(inside_xy and p[2] > self.floor_z - 0.01)
+
+    def _drop_wave(self, wave: list[int], dropped: list[int], rng: np.random.Generator) -> None:
+        # 2 x 2 cells over the bin, second row higher so neighbours never overlap at spawn
+        z0 = self._pile_top(dropped) + self.config.pile.drop_gap
+        for k, i in enumerate(wave):
+            cell = np.array([(k % 2) - 0.5, (k // 2) - 0.5]) * self.inner[:2] / 2
+            jitter = (rng.random(2) - 0.5) * 0.04
+            z = z0 + self.radius[i] + (k // 2) * 0.3
+            self._set_pose(i, np.r_[self.center + cell + jitter, z], random_quat(rng))
+        mujoco.mj_forward(self.model, self.data)
+        dropped.extend(wave)
+        self._run(WAVE_TIME)
+
+    def _run(self, seconds: float) -> None:
+        steps = int(round(seconds / self.model.opt.timestep))
+        mujoco.mj_step(self.model, self.data, nstep=steps)
+
+    def max_speed(self) -> float:
+        return max(float(np.linalg.norm(self.data.qvel[v : v + 3])) for v in self.vadr)
+
+    def drop(self, rng: np.random.Generator) -> None:
+        self._park()
+        dropped: list[int] = []
+        order = list(rng.permutation(len(self.bodies)))
+        for start in range(0, len(order), WAVE):
+            self._drop_wave(order[start : start + WAVE], dropped, rng)
+        for _ in range(MAX_REDROPS):
+            self.settle(self.config.pile.settle_time)
+            out = [i for i in dropped if not self.in_bin(i)]
+            if not out:
+                return
+            for start in range(0, len(out), WAVE):
+                self._drop_wave(out[start : start + WAVE], [i for i in dropped if i not in out], rng)
+        self.settle(self.config.pile.settle_time)
+
+    def settle(self, max_seconds: float) -> None:
+        chunk = 0.1
+        for _ in range(int(np.ceil(max_seconds / chunk))):
+            self._run(chunk)
+            if self.max_speed() < REST_SPEED:
+                return

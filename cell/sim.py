@@ -1,0 +1,579 @@
+"""`Cell`: the simulated robot cell, with physics (`mj_step`) running throughout.
+
+    cell = Cell(CellConfig(), seed=0)        # scene + seeded pile, dropped and settled
+    boxes = cell.true_boxes()                # ground truth: poses, sizes, velocities
+    pick = cell.pick(box, point, yaw, normal)  # -> PickOutcome (guarded descent, seal, lift)
+    tcp = cell.present_at_station()          # -> TcpPose over the up-looking camera
+    grasp = cell.true_grasp()                # ideal in-hand pose (perception measures its own)
+    place = cell.place(target_xyz, yaw, grasp)  # -> PlaceOutcome (descend, release, retreat)
+    cell.settle(max_s)                       # let physics run until boxes rest
+    frame = cell.packing_bin_frame()         # planner grid <-> world
+    cell.true_pick_candidates()              # ideal sensing's pickable boxes; cell.can_reach(...)
+    cell.box_contacts(i), cell.max_penetration(), cell.held, cell.last_drop
+
+`place` targets are the box's bottom-face centre in the world and its yaw (the yaw of
+the box's first footprint axis; boxes are symmetric, so yaw counts modulo 180 deg).
+`grasp` (`Grasp(offset, yaw, footprint)`) says where the box sits in the hand, from
+perception at the station or `true_grasp()` for ideal sensing; motion never reads the
+in-hand truth on its own (only the controller's payload compensation uses the true mass
+and centre of mass, as a UR controller uses its payload setting). Outcomes report
+what the simulation did: the final true pose, the largest contact force on the carried
+box while placing (`collision` above `motion.max_placement_force`), drops, IK failures.
+
+The arm moves only by its position actuators tracking `motion.time_scale` trajectories
+(velocity feed-forward folded into the position command, gravity compensation of arm
+and payload); boxes move only by contact, gravity and the suction weld. With
+`physics.sleep`, resting boxes sleep (MuJoCo islands) and wake on contact, which keeps
+a still pile nearly free. Transfers run at `transfer_z[region]`, computed from the rims and the
+pile height at construction (the cell's safety layout, not a measurement).
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass, field
+from typing import Callable
+
+import mujoco
+import numpy as np
+
+from cell.boxes import BoxSpec, draw_pile
+from cell.config import CellConfig
+from cell.motion import ArmIK, IKFailure, TcpPose, Trajectory, time_scale
+from cell.pile import PileDropper
+from cell.scene import SceneNames, compile_model, compose
+from cell.suction import Suction
+from policy.errors import InputError
+
+REST_SPEED = 0.001  # m/s: a box is at rest below this
+MONITOR_EVERY = 5  # physics steps between suction-load and contact-force checks
+
+
+@dataclass(frozen=True)
+class TrueBox:
+    """Ground truth for one box. `size` is along the box frame's axes."""
+
+    index: int
+    pos: np.ndarray  # centre, world
+    quat: np.ndarray  # wxyz
+    size: np.ndarray  # full edges (3,)
+    up_axis: int  # box axis closest to world up
+    footprint: tuple[float, float]  # edges along the other two axes, in axis order
+    height: float
+    yaw: float  # rad, of the first footprint axis, in [-pi/2, pi/2)
+    tilt_deg: float  # angle between up_axis and world z
+    speed: float  # m/s of the centre
+    location: str  # "source", "packing", "held", "elsewhere"
+
+    @property
+    def up(self) -> np.ndarray:
+        """Outward normal of the top face (world)."""
+        rot = np.zeros(9)
+        mujoco.mju_quat2Mat(rot, self.quat)
+        axis = rot.reshape(3, 3)[:, self.up_axis]
+        return axis if axis[2] > 0 else -axis
+
+    @property
+    def extent_xy(self) -> np.ndarray:
+        """World-axis footprint of the box seen from above (its yaw taken into account)."""
+        c, s = abs(np.cos(self.yaw)), abs(np.sin(self.yaw))
+        l, w = self.footprint
+        return np.array([l * c + w * s, l * s + w * c])
+
+    @property
+    def top_center(self) -> np.ndarray:
+        """Centre of the top face (on the face, also when the box is tilted)."""
+        return self.pos + self.up * self.height / 2
+
+    @property
+    def bottom_center(self) -> np.ndarray:
+        """Centre of the bottom face (opposite the top face)."""
+        return self.pos - self.up * self.height / 2
+
+
+@dataclass(frozen=True)
+class Grasp:
+    """Box in the hand: bottom-face centre in the TCP frame and yaw relative to the tool."""
+
+    offset: np.ndarray  # (3,): x, y in the tool frame; z = box height below the cup
+    yaw: float  # box yaw - tool yaw, rad
+    footprint: tuple[float, float]  # edges along the box's yaw axis and across it, m
+
+    @property
+    def height(self) -> float:
+        return float(self.offset[2])
+
+
+@dataclass(frozen=True)
+class BinFrame:
+    """Packing bin: grid origin at the front-left-bottom inner corner, axes = world axes."""
+
+    origin: np.ndarray  # (3,) world
+    inner_size: np.ndarray  # (3,) m
+    cell: float  # m
+    grid: tuple[int, int, int]
+
+    def to_world(self, cell_xyz: np.ndarray) -> np.ndarray:
+        return self.origin + np.asarray(cell_xyz, dtype=float) * self.cell
+
+
+@dataclass(frozen=True)
+class PickOutcome:
+    ok: bool
+    box: int | None  # the box actually held (the cup seals on what it touches)
+    failure: str | None  # "ik", "no_contact", "no_seal", "drop"
+    detail: str = ""
+    duration_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class PlaceOutcome:
+    ok: bool
+    box: int | None
+    failure: str | None  # "ik", "drop", "collision", "not_holding"
+    detail: str = ""
+    max_contact_force: float = 0.0  # N, carried box against anything while placing
+    rest_time_s: float | None = None  # after release, until the box stays below 1 mm/s
+    final: TrueBox | None = None
+    duration_s: float = 0.0
+
+
+@dataclass
+class _Monitor:
+    max_force: float = 0.0
+    max_force_with: str = ""
+    dropped: str | None = None
+    speeds: list[float] = field(default_factory=list)
+
+
+class Cell:
+    def __init__(self, config: CellConfig, seed: int):
+        self.config, self.seed = config, seed
+        rng = np.random.default_rng(seed)
+        bins = config.bins
+        self.boxes_spec: list[BoxSpec] = draw_pile(rng, config.pile, float(np.prod(bins.packing.inner_size)))
+        arena, self.names = compose(config, self.boxes_spec)
+        self.model = compile_model(arena, self.names)
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        self.arm_qadr = np.array([m.jnt_qposadr[m.joint(j).id] for j in self.names.arm_joints])
+        self.arm_vadr = np.array([m.jnt_dofadr[m.joint(j).id] for j in self.names.arm_joints])
+        self.arm_act = np.array([m.actuator(a).id for a in self.names.arm_actuators])
+        kp = m.actuator_gainprm[self.arm_act, 0]
+        self.ff_gain = -m.actuator_biasprm[self.arm_act, 2] / kp  # velocity feed-forward
+        self.box_bodies = np.array([m.body(n).id for n in self.names.boxes])
+        self.box_vadr = np.array([m.jnt_dofadr[m.body_jntadr[b]] for b in self.box_bodies])
+        self.box_geoms = np.array([m.geom(n).id for n in self.names.boxes])
+        self.tcp_site = m.site(self.names.tcp_site).id
+        self.suction = Suction(m, self.data, self.names, config.suction)
+        self.home = np.array(config.robot.home_qpos, dtype=float)
+        self.data.qpos[self.arm_qadr] = self.home
+        self.data.ctrl[self.arm_act] = self.home
+        self.q_ref = self.home.copy()
+        self.last_drop: str | None = None
+        mujoco.mj_forward(m, self.data)
+        PileDropper(m, self.data, config, list(self.box_bodies)).drop(rng)
+        self.data.time = 0.0
+
+        ik_arena, ik_names = compose(config, None)
+        ik_model = compile_model(ik_arena, ik_names)
+        self.ik = ArmIK(ik_model, ik_names.tcp_site, config.motion, _avoid_pairs(ik_model, ik_names))
+        self.transfer_z = self._transfer_heights()
+        self.seeds = {region: self._region_seed(xy, self.transfer_z[region]) for region, xy in self._regions().items()}
+        self._check_reach()
+
+    # ------------------------------------------------------------------ ground truth
+    def true_boxes(self) -> list[TrueBox]:
+        return [self.true_box(i) for i in range(len(self.box_bodies))]
+
+    def true_box(self, i: int) -> TrueBox:
+        d = self.data
+        body = self.box_bodies[i]
+        rot = d.xmat[body].reshape(3, 3)
+        size = 2 * self.model.geom_size[self.box_geoms[i]].copy()
+        up = int(np.argmax(np.abs(rot[2])))
+        a1, a2 = [k for k in range(3) if k != up]
+        axis = rot[:, a1]
+        yaw = float((np.arctan2(axis[1], axis[0]) + np.pi / 2) % np.pi - np.pi / 2)
+        v = self.box_vadr[i]
+        return TrueBox(
+            index=i, pos=d.xpos[body].copy(), quat=d.xquat[body].copy(), size=size, up_axis=up,
+            footprint=(float(size[a1]), float(size[a2])), height=float(size[up]), yaw=yaw,
+            tilt_deg=float(np.rad2deg(np.arccos(min(1.0, abs(rot[2, up]))))),
+            speed=float(np.linalg.norm(d.qvel[v : v + 3])), location=self._location(i),
+        )
+
+    def _location(self, i: int) -> str:
+        if self.suction.held == i:
+            return "held"
+        p = self.data.xpos[self.box_bodies[i]]
+        for name in ("source", "packing"):
+            b = getattr(self.config.bins, name)
+            if np.all(np.abs(p[:2] - b.center_xy) < np.array(b.inner_size[:2]) / 2) and p[2] > self.config.bins.table_height:
+                return name
+        return "elsewhere"
+
+    def true_pick_candidates(self, max_tilt_deg: float = 30.0) -> list[TrueBox]:
+        """Ideal sensing's choice of pickable boxes in the source bin, best first.
+
+        Top face within `max_tilt_deg` of level (picked along its normal, `TrueBox.up`) and
+        nothing above the cup's footprint; boxes with nothing over them at all first, then
+        those without side contacts (not wedged against walls or neighbours), then by how
+        much lies under other boxes, then the highest.
+        """
+        d = self.data
+        wedged = set()
+        for k in range(d.ncon):
+            c = d.contact[k]
+            if abs(c.frame[2]) < 0.7:
+                wedged.update(int(i) for i in np.flatnonzero(np.isin(self.box_geoms, (c.geom1, c.geom2))))
+        scored = []
+        for b in self.true_boxes():
+            if b.location != "source" or b.tilt_deg > max_tilt_deg:
+                continue
+            cup_covered, face_covered = self._covered(b)
+            if not cup_covered:
+                scored.append(((face_covered > 0, b.index in wedged, face_covered, -b.top_center[2]), b))
+        return [b for _, b in sorted(scored, key=lambda sb: sb[0])]
+
+    def _covered(self, box: TrueBox) -> tuple[bool, int]:
+        """(cup footprint covered, other points covered): rays cast down that hit another body
+        above the point first.
+
+        The cup's footprint is its centre and four points on the lip; the other points are
+        a 3 x 3 grid over the top face and the bottom face's corners (inset 1 cm), so a
+        neighbour lying over the low side of a tilted box counts too.
+        """
+        rot = np.zeros(9)
+        mujoco.mju_quat2Mat(rot, box.quat)
+        rot = rot.reshape(3, 3)
+        a1, a2 = [rot[:, k] for k in range(3) if k != box.up_axis]
+        half = np.maximum(np.array(box.footprint) / 2 - 0.01, 0.0)
+        r = self.suction.lip_radius
+        top, bottom = box.top_center, box.pos - box.up * box.height / 2
+        cup = [top + du * a1 + dv * a2 for du, dv in ((0, 0), (r, 0), (-r, 0), (0, r), (0, -r))]
+        face = [top + u * half[0] * a1 + v * half[1] * a2 for u in (-1, 0, 1) for v in (-1, 0, 1)]
+        low = [bottom + u * half[0] * a1 + v * half[1] * a2 for u in (-1, 1) for v in (-1, 1)]
+        blocked = [self._blocked(box, p, box.up) for p in cup]  # along the cup's approach
+        blocked += [self._blocked(box, p, np.array([0.0, 0.0, 1.0])) for p in face + low]
+        return any(blocked[: len(cup)]), sum(blocked[len(cup) :])
+
+    def _blocked(self, box: TrueBox, point: np.ndarray, up: np.ndarray) -> bool:
+        """Whether a ray coming down along -up onto `point` hits another body before it."""
+        geomid = np.zeros(1, dtype=np.int32)
+        dist = mujoco.mj_ray(self.model, self.data, point + up, -up, None, 1, -1, geomid)
+        if geomid[0] < 0 or self.model.geom_bodyid[geomid[0]] == self.box_bodies[box.index]:
+            return False
+        return dist < 1.0 - 1e-3
+
+    def box_contacts(self, i: int) -> list[tuple[str, float]]:
+        """(other geom name, normal force N) for every contact of box i now."""
+        d, out, wrench = self.data, [], np.zeros(6)
+        g = self.box_geoms[i]
+        for k in range(d.ncon):
+            c = d.contact[k]
+            if g in (c.geom1, c.geom2):
+                mujoco.mj_contactForce(self.model, d, k, wrench)
+                other = c.geom2 if c.geom1 == g else c.geom1
+                out.append((self.model.geom(other).name, float(abs(wrench[0]))))
+        return out
+
+    def max_penetration(self) -> float:
+        """Deepest interpenetration (m) between a box and anything, now.
+
+        Sleeping bodies skip collision detection, so the contacts are recomputed on a
+        scratch copy of the state with sleeping off; the simulation is not touched.
+        """
+        m, scratch = self.model, copy.copy(self.data)
+        flags = m.opt.enableflags
+        m.opt.enableflags = flags & ~int(mujoco.mjtEnableBit.mjENBL_SLEEP)
+        try:
+            mujoco.mj_kinematics(m, scratch)
+            mujoco.mj_collision(m, scratch)
+        finally:
+            m.opt.enableflags = flags
+        geoms = scratch.contact.geom[: scratch.ncon]
+        involves_box = np.isin(geoms, self.box_geoms).any(axis=1)
+        dist = scratch.contact.dist[: scratch.ncon][involves_box]
+        return float(max(0.0, -dist.min())) if dist.size else 0.0
+
+    def tcp_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.data.site_xpos[self.tcp_site].copy(), self.data.site_xmat[self.tcp_site].reshape(3, 3).copy()
+
+    def true_grasp(self) -> Grasp:
+        """Ideal sensing: the held box's true pose in the hand."""
+        if self.suction.held is None:
+            raise RuntimeError("true_grasp: no box is held")
+        box = self.true_box(self.suction.held)
+        pos, rot = self.tcp_pose()
+        tool_yaw = float(np.arctan2(rot[1, 0], rot[0, 0]))
+        return Grasp(offset=rot.T @ (box.bottom_center - pos), yaw=box.yaw - tool_yaw, footprint=box.footprint)
+
+    def packing_bin_frame(self) -> BinFrame:
+        b = self.config.bins.packing
+        inner = np.array(b.inner_size)
+        origin = np.array([b.center_xy[0] - inner[0] / 2, b.center_xy[1] - inner[1] / 2, self.config.bins.table_height + b.floor_thickness])
+        return BinFrame(origin=origin, inner_size=inner, cell=self.config.bins.grid_cell, grid=self.config.bins.grid_size())
+
+    # ------------------------------------------------------------------ actions
+    def pick(self, box: int, point: np.ndarray, yaw: float, normal: np.ndarray | None = None) -> PickOutcome:
+        """Suction pick at `point` on the box's top face, tool yaw `yaw`, approaching along the
+        face `normal` (default straight down; a tilted face is approached square-on)."""
+        t0, mc = self.data.time, self.config.motion
+        point = np.asarray(point, dtype=float)
+        if self.suction.held is not None:
+            return PickOutcome(False, self.suction.held, "no_seal", "already holding a box")
+        self.suction.enable_pad()
+        up = np.array([0.0, 0.0, 1.0]) if normal is None else np.asarray(normal, dtype=float) / np.linalg.norm(normal)
+        above = TcpPose(np.array([point[0], point[1], self.transfer_z["source"]]), yaw)
+        slow = TcpPose(point + mc.slow_distance * up, yaw, -up)
+        below = TcpPose(point - mc.slow_distance * up, yaw, -up)
+        failure = self._transfer(above, "source") or self._line(above, slow, mc.max_tcp_speed)
+        if not failure:
+            failure = self._line(slow, below, mc.approach_speed, stop=lambda: bool(self.suction.touching()))
+        if failure:
+            return PickOutcome(False, None, "ik", failure, self.data.time - t0)
+        touched = bool(self.suction.touching())
+        seal = self.suction.try_seal()
+        if seal.box is None:
+            self._line(self._current_pose(), above, mc.max_tcp_speed)
+            return PickOutcome(False, None, "no_seal" if touched else "no_contact", seal.reason, self.data.time - t0)
+        mon = _Monitor()
+        self._hold(mc.attach_dwell, mon)
+        lifted = TcpPose(above.pos, yaw, -up)
+        start = self._current_pose()
+        clear = TcpPose(np.array([*start.pos[:2], max(start.pos[2] + mc.slow_distance, self._rim("source") + mc.clearance)]), yaw, -up)
+        failure = None if mon.dropped else self._line(start, clear, mc.in_bin_speed, monitor=mon)  # ease out of the pile
+        if not failure and not mon.dropped:
+            failure = self._line(clear, lifted, mc.max_tcp_speed, monitor=mon)
+        detail = f"requested box {box}, sealed box {seal.box}" if 0 <= box != seal.box else ""
+        if mon.dropped:
+            return PickOutcome(False, None, "drop", mon.dropped, self.data.time - t0)
+        if failure:
+            return PickOutcome(False, seal.box, "ik", failure, self.data.time - t0)
+        return PickOutcome(True, seal.box, None, detail, self.data.time - t0)
+
+    def can_reach(self, point: np.ndarray, yaw: float, normal: np.ndarray | None = None) -> bool:
+        """Whether the IK finds the approach and pick poses at `point` (for choosing a reachable box)."""
+        up = np.array([0.0, 0.0, 1.0]) if normal is None else np.asarray(normal, dtype=float) / np.linalg.norm(normal)
+        seed, point = self.seeds["source"], np.asarray(point, dtype=float)
+        poses = (TcpPose(point + self.config.motion.slow_distance * up, yaw, -up), TcpPose(point, yaw, -up))
+        return not any(isinstance(self.ik.solve(p, seed, seed), IKFailure) for p in poses)
+
+    @property
+    def held(self) -> int | None:
+        """Index of the box in the cup, None when empty (also after a drop: see `last_drop`)."""
+        return self.suction.held
+
+    def present_at_station(self) -> TcpPose:
+        """Hold the box over the up-looking camera; returns the TCP pose there (known to the cell).
+
+        If the cup lets go on the way, `held` is None afterwards and `last_drop` says why."""
+        cam, mc = self.config.cameras.station, self.config.motion
+        pose = TcpPose(np.array([cam.pos[0], cam.pos[1], self.transfer_z["station"]]), 0.0)
+        mon = _Monitor()
+        failure = self._transfer(pose, "station", monitor=mon)
+        if failure:
+            raise RuntimeError(f"measurement station unreachable: {failure}")  # checked at construction
+        self._hold(0.3, mon)
+        return pose
+
+    def place(self, target: np.ndarray, yaw: float, grasp: Grasp) -> PlaceOutcome:
+        """Put the held box's bottom-face centre at `target` (world) with box yaw `yaw`, release, retreat."""
+        t0, mc = self.data.time, self.config.motion
+        box = self.suction.held
+        if box is None:
+            return PlaceOutcome(False, None, "not_holding", "no box in the hand")
+        target = np.asarray(target, dtype=float)
+        self._check_target(target, yaw, grasp)
+        _, rot = self.tcp_pose()
+        current_yaw = float(np.arctan2(rot[1, 0], rot[0, 0]))
+        tool_yaw = yaw - grasp.yaw
+        tool_yaw += np.pi * np.round((current_yaw - tool_yaw) / np.pi)  # box is symmetric: least wrist travel
+        release = TcpPose(target - TcpPose(target, tool_yaw).rotation() @ grasp.offset + [0, 0, mc.release_gap], tool_yaw)
+        above = TcpPose(np.array([release.pos[0], release.pos[1], self.transfer_z["packing"]]), tool_yaw)
+        slow = TcpPose(release.pos + [0, 0, mc.slow_distance], tool_yaw)
+        rim = TcpPose(np.array([*release.pos[:2], max(slow.pos[2], self._rim("packing") + mc.clearance + grasp.height)]), tool_yaw)
+        mon = _Monitor()
+        failure = self._transfer(above, "packing", monitor=mon) or self._line(above, rim, mc.max_tcp_speed, monitor=mon)
+        if not failure and not mon.dropped:
+            failure = self._line(rim, slow, mc.in_bin_speed, monitor=mon)
+        if not failure and not mon.dropped:
+            failure = self._line(slow, release, mc.approach_speed, monitor=mon, stop=lambda: self._held_touches(box))
+        if not failure and not mon.dropped:
+            self._hold(mc.in_position_dwell, mon)
+        if mon.dropped:
+            return self._place_outcome(box, False, "drop", mon.dropped, mon, None, t0)
+        if failure:
+            return self._place_outcome(box, False, "ik", failure, mon, None, t0)
+        self.suction.release()
+        after = _Monitor()
+        release_time = self.data.time
+        self._hold(mc.release_dwell, after, watch=box)
+        self._line(self._current_pose(), above, mc.max_tcp_speed, monitor=after, watch=box)
+        remaining = 1.0 - (self.data.time - release_time)
+        if remaining > 0:
+            self._hold(remaining, after, watch=box)
+        speeds = np.array(after.speeds)
+        moving = np.flatnonzero(speeds >= REST_SPEED)
+        dt = self.model.opt.timestep
+        rest = 0.0 if moving.size == 0 else float((moving[-1] + 1) * dt) if moving[-1] + 1 < len(speeds) else None
+        kind = "collision" if mon.max_force > mc.max_placement_force else None
+        detail = f"carried box pressed against {mon.max_force_with} with {mon.max_force:.0f} N" if kind else ""
+        return self._place_outcome(box, kind is None, kind, detail, mon, rest, t0)
+
+    def settle(self, max_s: float) -> float:
+        """Run physics with the arm holding still until every box rests; returns the seconds run."""
+        t0, chunk = self.data.time, 0.05
+        while self.data.time - t0 < max_s:
+            self._hold(chunk, _Monitor())
+            if max(self.true_box(i).speed for i in range(len(self.box_bodies))) < REST_SPEED:
+                break
+        return self.data.time - t0
+
+    # ------------------------------------------------------------------ execution
+    def _place_outcome(self, box: int, ok: bool, kind: str | None, detail: str, mon: _Monitor, rest: float | None, t0: float) -> PlaceOutcome:
+        return PlaceOutcome(ok, box, kind, detail, mon.max_force, rest, self.true_box(box), self.data.time - t0)
+
+    def _held_touches(self, box: int) -> bool:
+        d = self.data
+        geoms = d.contact.geom[: d.ncon]
+        mine = (geoms == self.box_geoms[box]).any(axis=1) & ~(geoms == self.suction.cup_geom).any(axis=1)
+        return bool(mine.any())
+
+    def _current_pose(self) -> TcpPose:
+        return TcpPose.from_matrix(*self.tcp_pose())
+
+    def _transfer(self, pose: TcpPose, region: str, monitor: _Monitor | None = None) -> str | None:
+        """Joint-space move to `pose`, solved from the region's seed posture."""
+        seed = self.seeds[region]
+        q = self.ik.solve(pose, seed, seed)
+        if isinstance(q, IKFailure):
+            return q.message()
+        q = self._unwrap_near(q, self.q_ref)
+        self._execute(time_scale([self.q_ref, q], self.model.opt.timestep, self.config.motion), monitor)
+        return None
+
+    def _line(self, start: TcpPose, end: TcpPose, speed: float, monitor: _Monitor | None = None,
+              stop: Callable[[], bool] | None = None, watch: int | None = None) -> str | None:
+        """Straight TCP segment start -> end at most `speed` m/s; `stop` ends it early (guarded move)."""
+        region = self._region_of(end.pos)
+        path = self.ik.line(self.q_ref, start, end, self.seeds[region])
+        if isinstance(path, IKFailure):
+            return path.message()
+        traj = time_scale(path, self.model.opt.timestep, self.config.motion, float(np.linalg.norm(end.pos - start.pos)), speed)
+        self._execute(traj, monitor, stop, watch)
+        return None
+
+    def _hold(self, seconds: float, monitor: _Monitor, watch: int | None = None) -> None:
+        n = max(1, int(round(seconds / self.model.opt.timestep)))
+        traj = Trajectory(q=np.repeat(self.q_ref[None], n, axis=0), qd=np.zeros((n, len(self.q_ref))))
+        self._execute(traj, monitor, None, watch)
+
+    def _execute(self, traj: Trajectory, monitor: _Monitor | None, stop: Callable[[], bool] | None = None, watch: int | None = None) -> None:
+        m, d = self.model, self.data
+        ctrl = traj.q + traj.qd * self.ff_gain
+        jacp = np.zeros((3, m.nv))
+        for k in range(traj.duration_steps):
+            d.ctrl[self.arm_act] = ctrl[k]
+            self.q_ref = traj.q[k]
+            held = self.suction.held
+            if held is not None and self.config.robot.gravity_compensation:
+                body = self.box_bodies[held]
+                mujoco.mj_jac(m, d, jacp, None, d.xipos[body], self.suction.tool_body)
+                d.qfrc_applied[self.arm_vadr] = -jacp[:, self.arm_vadr].T @ (m.body_mass[body] * m.opt.gravity)
+            else:
+                d.qfrc_applied[self.arm_vadr] = 0.0
+            mujoco.mj_step(m, d)
+            if watch is not None and monitor is not None:
+                v = self.box_vadr[watch]
+                monitor.speeds.append(float(np.linalg.norm(d.qvel[v : v + 3])))
+            if monitor is not None and held is not None and k % MONITOR_EVERY == 0:
+                if self._held_touches(held):
+                    for name, force in self.box_contacts(held):
+                        if name != self.names.cup_geom and force > monitor.max_force:
+                            monitor.max_force, monitor.max_force_with = force, name
+                why = self.suction.check_hold()
+                if why:
+                    monitor.dropped = self.last_drop = f"box {held}: {why}"
+                    return
+            if stop is not None and stop():  # guarded move: stop where the arm is, do not push on
+                self.q_ref = d.qpos[self.arm_qadr].copy()
+                d.ctrl[self.arm_act] = self.q_ref
+                return
+
+    # ------------------------------------------------------------------ set-up helpers
+    def _regions(self) -> dict[str, np.ndarray]:
+        cam = self.config.cameras.station
+        return {
+            "source": np.array(self.config.bins.source.center_xy),
+            "packing": np.array(self.config.bins.packing.center_xy),
+            "station": np.array(cam.pos[:2]),
+        }
+
+    def _region_of(self, pos: np.ndarray) -> str:
+        regions = self._regions()
+        return min(regions, key=lambda r: float(np.linalg.norm(regions[r] - pos[:2])))
+
+    def _region_seed(self, xy: np.ndarray, z: float) -> np.ndarray:
+        q = self.ik.region_seed(self.home, np.array(self.config.robot.base_pos[:2]), xy, z)
+        if isinstance(q, IKFailure):
+            raise InputError(f"robot cannot reach the region at {np.round(xy, 3).tolist()}: {q.message()}")
+        return q
+
+    def _rim(self, name: str) -> float:
+        b = getattr(self.config.bins, name)
+        return self.config.bins.table_height + b.floor_thickness + b.inner_size[2]
+
+    def _transfer_heights(self) -> dict[str, float]:
+        """TCP height for moves into each region: carried box bottom `clearance` above rims and pile."""
+        bins, margin = self.config.bins, self.config.pile.max_edge + self.config.motion.clearance
+        rim = {name: self._rim(name) for name in ("source", "packing")}
+        d = self.data
+        corners = [d.xpos[b][2] + np.abs(d.xmat[b].reshape(3, 3)[2]) @ self.model.geom_size[g] for b, g in zip(self.box_bodies, self.box_geoms)]
+        source = max(rim["source"], *corners) + margin
+        station = self.config.cameras.station.pos[2] + self.config.motion.station_box_gap + self.config.pile.max_edge
+        return {"source": float(source), "packing": float(rim["packing"] + margin), "station": float(station)}
+
+    def _check_reach(self) -> None:
+        """Every corner of the packing bin, from floor to transfer height, must be reachable."""
+        frame = self.packing_bin_frame()
+        inset = self.config.pile.min_edge / 2
+        for corner in ((0, 0), (1, 0), (0, 1), (1, 1)):
+            xy = frame.origin[:2] + inset + np.array(corner) * (frame.inner_size[:2] - 2 * inset)
+            for z in (frame.origin[2] + self.config.pile.min_edge, self.transfer_z["packing"]):
+                q = self.ik.solve(TcpPose(np.array([xy[0], xy[1], z]), 0.0), self.seeds["packing"], self.seeds["packing"])
+                if isinstance(q, IKFailure):
+                    raise InputError(f"packing bin placement unreachable for the robot: {q.message()}")
+
+    def _check_target(self, target: np.ndarray, yaw: float, grasp: Grasp) -> None:
+        frame = self.packing_bin_frame()
+        l, w = grasp.footprint
+        c, s = abs(np.cos(yaw)), abs(np.sin(yaw))
+        half = 0.5 * np.array([l * c + w * s, l * s + w * c])  # as TrueBox.extent_xy
+        lo, hi = frame.origin[:2] + half - 1e-3, frame.origin[:2] + frame.inner_size[:2] - half + 1e-3
+        if np.any(target[:2] < lo) or np.any(target[:2] > hi) or target[2] < frame.origin[2] - 1e-3:
+            raise InputError(f"placement target {np.round(target, 3).tolist()} puts the box outside the packing bin")
+        if target[2] + grasp.height > frame.origin[2] + frame.inner_size[2] + 0.1:
+            raise InputError(f"placement target {np.round(target, 3).tolist()} is far above the packing bin")
+
+    @staticmethod
+    def _unwrap_near(q: np.ndarray, ref: np.ndarray) -> np.ndarray:
+        """Same pose, joint angles shifted by 2 pi where that is closer to `ref` (within joint range)."""
+        out = q.copy()
+        for j in range(len(q)):
+            k = np.round((ref[j] - q[j]) / (2 * np.pi))
+            if abs(q[j] + 2 * np.pi * k) <= 2 * np.pi:
+                out[j] = q[j] + 2 * np.pi * k
+        return out
+
+
+def _avoid_pairs(model: mujoco.MjModel, names: SceneNames) -> list[tuple[list[int], list[int]]]:
+    """Tool and the last arm links (those that go down into a bin) against the bin walls."""
+    walls = [model.geom(n).id for n in (*names.packing_bin_geoms, *names.source_bin_geoms) if "wall" in n]
+    chain, body = [], model.body(names.tool_body).id
+    for _ in range(4):
+        chain.append(body)
+        body = model.body_parentid[body]
+    arm = [g for g in range(model.ngeom) if model.geom_contype[g] and model.geom_bodyid[g] in chain]
+    return [(arm, walls)]

@@ -1,0 +1,60 @@
+"""Pick and place under physics with ideal sensing, judged by the simulator's truth."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from cell.config import CellConfig
+from cell.ideal import run_cycles
+from cell.sim import Cell
+from policy.errors import InputError
+
+
+def _check(records):
+    assert all(r.place.ok for r in records), [r.place for r in records]  # no drop, no collision
+    assert all(r.place.max_contact_force <= CellConfig().motion.max_placement_force for r in records)
+    assert np.mean([r.position_error for r in records]) <= 0.002
+    assert np.mean([r.yaw_error_deg for r in records]) <= 0.5
+    assert all(r.place.rest_time_s is not None and r.place.rest_time_s <= 1.0 for r in records)
+    assert all(r.penetration <= 0.001 for r in records)
+    assert all(r.place.final.location == "packing" for r in records)
+    assert len({r.box for r in records}) == len(records)  # different boxes
+
+
+def test_three_cycles_land_where_commanded():
+    cell = Cell(CellConfig(), seed=0)
+    records = run_cycles(cell, 3)
+    _check(records)
+    for r in records:
+        assert r.pick.duration_s + r.place.duration_s < 15.0  # a few seconds, like a UR5e
+    for b in cell.true_boxes():  # placed boxes still where they were put
+        assert b.speed < 0.001
+
+
+def test_same_seed_same_motions():
+    a, b = Cell(CellConfig(), seed=3), Cell(CellConfig(), seed=3)
+    run_cycles(a, 1)
+    run_cycles(b, 1)
+    np.testing.assert_array_equal(a.data.qpos, b.data.qpos)
+    assert a.data.time == b.data.time
+
+
+def test_placement_outside_the_bin_is_input_error():
+    cell = Cell(CellConfig(), seed=0)
+    box = cell.true_pick_candidates()[0]
+    assert cell.pick(box.index, box.top_center, box.yaw, box.up).ok
+    frame = cell.packing_bin_frame()
+    with pytest.raises(InputError, match="outside the packing bin"):
+        cell.place(frame.origin + np.array([-0.1, 0.1, 0.0]), 0.0, cell.true_grasp())
+
+
+@pytest.mark.slow
+def test_twenty_cycles_land_where_commanded():
+    """20 boxes must fit one packing bin with the simple test packer: catalog edges 5-12 cm
+    (with the default 5-16 cm catalog it fills the bin after about 15)."""
+    cfg = CellConfig()
+    cfg = dataclasses.replace(cfg, pile=dataclasses.replace(cfg.pile, max_edge=0.12))
+    records = run_cycles(Cell(cfg, seed=0), 20)
+    _check(records)
+    assert "drop" not in records[-1].failed_picks
