@@ -1,13 +1,85 @@
-"""`gopt-cell sweep` (not implemented yet)."""
+"""`gopt-cell sweep`: buffers x noise profiles x seeded episodes -> jsonl, csv and plot."""
 
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import os
+import sys
+from pathlib import Path
+
+from cell.cli import print_json
+from cell.commands.episode_args import add_episode_arguments, episode_config, load_cell_config, positive_episodes
+from cell.records import check_out_dir
+from cell.sweep import BACKENDS, grid_jobs, run_jobs
+from cell.sweep_report import sweep_rows, write_csv, write_plot
 from policy.errors import InputError
 
-HELP = "sweep (not implemented yet)"
+HELP = "sweep buffer sizes and noise profiles over many seeded episodes (local pool or Ray)"
 
 
-def add_arguments(parser):
-    pass
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--buffers", required=True, metavar="B1,B2,...", help="buffers in cm, e.g. 0,0.35,0.7,1.4")
+    parser.add_argument("--noise", default="nominal", metavar="N1,N2,...", help="noise profiles (default nominal)")
+    parser.add_argument("--episodes", type=int, required=True, help="seeded episodes per buffer x noise")
+    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="parallel episodes (default: cores)")
+    parser.add_argument("--backend", choices=BACKENDS, default="local", help="local process pool or Ray")
+    parser.add_argument("--ray-address", metavar="HOST:PORT", help="join this Ray cluster (default: start a local one)")
+    parser.add_argument("--out", required=True, help="output folder; a rerun skips finished episodes")
+    add_episode_arguments(parser, grid=True)
 
 
-def run(args):
-    raise InputError("'sweep' is not implemented yet")
+def parse_buffers(text: str) -> list[float]:
+    parts = [p.strip() for p in text.split(",") if p.strip()]
+    if not parts:
+        raise InputError("--buffers needs at least one value, e.g. 0,0.35,0.7")
+    try:
+        values = [float(p) for p in parts]
+    except ValueError:
+        raise InputError(f"--buffers must be numbers in cm separated by commas, got {text!r}") from None
+    if len(set(values)) != len(values):
+        raise InputError(f"--buffers lists a value twice: {text!r}")
+    bad = [v for v in values if not math.isfinite(v)]
+    if bad:
+        raise InputError(f"--buffers must be finite numbers, got {text!r}")
+    return values
+
+
+def parse_noises(text: str) -> list[str]:
+    names = [p.strip() for p in text.split(",") if p.strip()]
+    if not names or len(set(names)) != len(names):
+        raise InputError(f"--noise needs distinct profile names separated by commas, got {text!r}")
+    return names
+
+
+def run(args: argparse.Namespace) -> int:
+    from cell.episode import check_episode_inputs, run_episode
+
+    buffers, noises = parse_buffers(args.buffers), parse_noises(args.noise)
+    positive_episodes(args.episodes)
+    if args.backend == "local" and args.ray_address:
+        raise InputError("--ray-address needs --backend ray")
+    cell_config = load_cell_config(args)
+    base = episode_config(args, cell_config)
+    jobs = grid_jobs(cell_config, base, buffers, noises, args.episodes)  # checks every buffer
+    for noise in noises:
+        check_episode_inputs(dataclasses.replace(base, noise=noise))
+    out = check_out_dir(args.out)
+    records = run_jobs(jobs, cell_config, out, run_episode, workers=args.workers, backend=args.backend,
+                       address=args.ray_address)
+    rows = sweep_rows(records)
+    write_csv(rows, Path(out) / "sweep.csv")
+    write_plot(rows, Path(out) / "sweep.png")
+    text = sys.stderr if args.json else sys.stdout
+    for row in rows:
+        uti = row["utilization_success_mean"]
+        print(f"noise {row['noise']:8s} buffer {row['buffer_cm']:5.2f} cm: {row['episodes']} episodes, "
+              f"success {100 * row['success_rate']:5.1f}%, utilization of successful "
+              f"{'-' if math.isnan(uti) else f'{100 * uti:.1f}%'}", file=text)
+    print(f"wrote {out}/episodes.jsonl, sweep.csv, sweep.png", file=text)
+    if args.json:
+        finite = [{k: None if isinstance(v, float) and math.isnan(v) else v for k, v in r.items()} for r in rows]
+        print_json({"out": str(out), "episodes": len(records), "crashed": sum(1 for r in records if r.get("error")),
+                    "rows": finite})
+    return 0

@@ -1,0 +1,296 @@
+"""One pick-and-pack episode in the twin, judged against the simulator's truth.
+
+Per item: overhead depth of the source bin -> pick detection -> pick -> measure the
+box at the up-looking station camera -> overhead depth of the packing bin -> measured
+heightmap -> measured footprint inflated by the buffer on every side, rounded up to
+grid cells -> plan (Placement Generator + policy, on the MEASURED heightmap only) ->
+place (target from the plan, in-hand offset and yaw from the measurement) -> release
+-> settle -> detect failures -> record. The episode ends when the source bin shows
+nothing to pick, when the measured box fits nowhere, at `max_items`, or at the first
+failure (a real cell stops for an operator too).
+
+Everything the planner and the motion commands use comes from perception; ground
+truth (`cell.ground_truth`, `Cell.true_box`) is read only to judge and to record.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from cell.cameras import CameraRenderer
+from cell.config import CellConfig
+from cell.episode_config import EpisodeConfig
+from cell.failures import OUTCOME_KINDS, judge_placement
+from cell.ground_truth import true_heightmap, true_utilization
+from cell.records import EpisodeRecord, Failure, Stat
+from cell.sim import Cell, Grasp, TrueBox
+from cell.video import EpisodeRecorder, VideoOutput, VideoSettings
+from perception.camera import DepthFrame, Pose
+from perception.heightmap import BinGrid, build_heightmap
+from perception.measure import BoxMeasurement, measure_box
+from perception.noise import SensorNoise, noise_profile
+from perception.picking import choose_pick
+from policy.observation import Observation, Placement, build_observation, decode_action
+from policy.registry import make_policy
+
+PICK_ATTEMPTS = 3  # faces tried when the cup does not seal, before the pile counts as unpickable
+RETRY_DISTANCE_M = 0.03  # a retry picks at least this far from a point that did not seal
+CELL_TOL = 1e-6  # metres -> cells rounds up; only float noise on an exact multiple is forgiven
+# the ways an episode ends as planned; stopping because perception cannot go on
+# (unpickable, unmeasurable, no_heightmap) needs an operator, so it is no success either
+NORMAL_ENDS = ("source_empty", "no_fit", "max_items")
+MAX_DETAIL = 300  # characters of perception's explanation kept in a record
+NOISE_STREAM = 0x5E45  # the sensor noise draws from its own stream of the episode seed
+
+
+def check_episode_inputs(cfg: EpisodeConfig) -> None:
+    """InputError now, before any output is written, for a policy, checkpoint or noise
+    profile the episode could not use."""
+    noise_profile(cfg.noise)
+    make_policy(cfg.policy, cfg.checkpoint or None)
+
+
+def video_file(out_dir: str | Path, seed: int) -> Path:
+    return Path(out_dir) / f"episode_seed{seed}.mp4"
+
+
+def to_cells(length_m: float, cell: float) -> int:
+    return int(math.ceil(length_m / cell - CELL_TOL))
+
+
+def _mm(x: float) -> float:
+    return round(1000.0 * float(x), 3)
+
+
+def _axis_yaw_error(planned: float, true_box: TrueBox) -> float:
+    """Degrees between the planned and the true yaw of the box's long footprint axis."""
+    true_long = true_box.yaw + (0.0 if true_box.footprint[0] >= true_box.footprint[1] else np.pi / 2)
+    d = (true_long - planned + np.pi / 2) % np.pi - np.pi / 2
+    return round(float(np.rad2deg(abs(d))), 3)
+
+
+@dataclass(frozen=True)
+class Plan:
+    placement: Placement
+    target: np.ndarray  # bottom-face centre, world
+    yaw: float  # of the measured long axis, world
+    decision_ms: float
+
+
+class Episode:
+    """The state of one running episode: the cell, its sensors, the policy and the log."""
+
+    def __init__(self, cell_config: CellConfig, cfg: EpisodeConfig) -> None:
+        self.cfg, self.cell_config = cfg, cell_config
+        self.policy = make_policy(cfg.policy, cfg.checkpoint or None)
+        if "torch" in sys.modules:  # a learned policy: decide on one core, as the robot loop does
+            # (torch's default pool of every core ran a batch-of-one forward 100x slower here)
+            sys.modules["torch"].set_num_threads(1)
+        self.noise = SensorNoise(noise_profile(cfg.noise), np.random.default_rng((cfg.seed, NOISE_STREAM)))
+        self.cell = Cell(cell_config, seed=cfg.seed)
+        self.cameras = CameraRenderer(self.cell.model)
+        self.frame = self.cell.packing_bin_frame()
+        self.grid = BinGrid(Pose(np.eye(3), self.frame.origin), tuple(self.frame.inner_size), self.frame.cell)
+        src, bins = cell_config.bins.source, cell_config.bins
+        src_origin = np.array([*(np.array(src.center_xy) - np.array(src.inner_size[:2]) / 2),
+                               bins.table_height + src.floor_thickness])
+        self.source_grid = BinGrid(Pose(np.eye(3), src_origin), src.inner_size, bins.grid_cell)
+        self.bin_size = self.frame.grid
+        # the first decision compiles/loads the Placement Generator's kernels: not a decision time
+        warm = build_observation(np.zeros(self.bin_size[:2], np.int32), self.bin_size, (1, 1, 1))
+        self.policy.select(warm)
+        self.placed: list[int] = []
+        self.items: list[dict[str, Any]] = []
+        self.failures: list[Failure] = []
+        self.recorder: EpisodeRecorder | None = None
+
+    # ------------------------------------------------------------------ sensing
+    def look(self, camera: str) -> DepthFrame:
+        c = getattr(self.cell_config.cameras, camera)
+        return self.noise.frame(self.cameras.render(self.cell.data, camera, c.width, c.height))
+
+    def pick(self) -> tuple[int | None, str]:
+        """Pick the box perception chooses; (held box or None, why the episode ends)."""
+        failed: list[np.ndarray] = []  # suction points where the cup did not seal: try elsewhere
+
+        def untried(point: np.ndarray) -> bool:
+            return all(np.linalg.norm(point[:2] - p[:2]) > RETRY_DISTANCE_M for p in failed)
+
+        why = ""
+        for _ in range(PICK_ATTEMPTS):
+            result = choose_pick(self.look("source"), self.source_grid, reachable=untried)
+            if not result.ok:
+                return None, "source_empty" if not result.faces else f"unpickable: {result.reason}"
+            target, err = result.target, self.noise.pick()
+            point = target.position + [err.dx, err.dy, 0.0]
+            outcome = self.cell.pick(-1, point, target.yaw + err.dyaw)
+            if outcome.ok:
+                return outcome.box, ""
+            if outcome.failure in ("ik", "drop"):
+                kind = OUTCOME_KINDS[outcome.failure]
+                self.failures.append(Failure(len(self.items), kind, f"pick: {outcome.detail}"))
+                return None, "failure"
+            failed.append(target.position)
+            why = outcome.detail
+        return None, f"unpickable: {why}"
+
+    def measure(self) -> BoxMeasurement:
+        self.cell.present_at_station()
+        pos, rot = self.cell.tcp_pose()  # the robot knows its TCP from its joint encoders
+        return measure_box(self.look("station"), Pose(rot, pos))
+
+    # ------------------------------------------------------------------ planning
+    def item_cells(self, m: BoxMeasurement) -> tuple[int, int, int]:
+        b, cell = self.cfg.buffer_cm / 100.0, self.frame.cell
+        return to_cells(m.length + 2 * b, cell), to_cells(m.width + 2 * b, cell), to_cells(m.height, cell)
+
+    def plan(self, heightmap: np.ndarray, cells: tuple[int, int, int]) -> tuple[Observation, Plan | None]:
+        t = time.perf_counter()
+        obs = build_observation(heightmap, self.bin_size, cells)
+        if not obs.action_mask.any():
+            return obs, None
+        p = decode_action(obs, self.policy.select(obs))
+        decision_ms = 1000.0 * (time.perf_counter() - t)
+        c = self.frame.cell
+        target = self.frame.origin + np.array([(p.x + p.l / 2) * c, (p.y + p.w / 2) * c, p.z * c])
+        return obs, Plan(p, target, np.pi / 2 if p.rotated else 0.0, decision_ms)
+
+    # ------------------------------------------------------------------ judging
+    def show_status(self, item: int) -> None:
+        """The video's text overlay: item count, true utilization so far, failures."""
+        if self.recorder is None:
+            return
+        uti = true_utilization(self.cell.true_boxes(), self.frame)
+        kinds = ", ".join(f.kind for f in self.failures) or "none"
+        self.recorder.composer.lines = (
+            f"seed {self.cfg.seed}  item {item + 1}  buffer {self.cfg.buffer_cm:g} cm  noise {self.cfg.noise}",
+            f"packed {len(self.placed)}  utilization {100 * uti:.1f}%", f"failures: {kinds}")
+
+    # ------------------------------------------------------------------ one item
+    def step(self, item: int) -> str | None:
+        """Handle one item; the reason the episode ends, or None to go on."""
+        box, why = self.pick()
+        if box is None:
+            return why
+        m = self.measure()
+        truth_in_hand = self.cell.true_box(box)
+        if not m.ok:  # the cell cannot go on without knowing the box: it stops, box in hand
+            return f"unmeasurable: {m.reason}"
+        packing = self.look("packing")
+        hm = build_heightmap(packing, self.grid)
+        if not hm.ok:
+            return f"no_heightmap: {hm.reason}"
+        hm_err = np.abs(hm.heightmap * self.frame.cell - true_heightmap(self.cell.true_boxes(), self.frame))
+        cells = self.item_cells(m)
+        obs, plan = self.plan(hm.heightmap, cells)
+        if self.recorder is not None:
+            chosen = None if plan is None else (plan.placement.x, plan.placement.y, plan.placement.l, plan.placement.w)
+            self.recorder.set_plan(packing.depth, hm.heightmap, self.bin_size[2], obs.ems_raw[: obs.n_ems], chosen)
+        if plan is None:
+            return "no_fit"
+        before = {j: self.cell.true_box(j).pos.copy() for j in self.placed}
+        # measure_box's yaw is in the cup's xy plane, whose y axis is the world's yaw - 90 deg
+        grasp = Grasp(offset=np.array([m.offset[0], m.offset[1], m.height]), yaw=-m.yaw, footprint=(m.length, m.width))
+        outcome = self.cell.place(plan.target, plan.yaw, grasp)
+        if outcome.failure == "ik":  # the box is still in the hand: not placed, nothing to judge
+            self.failures.append(Failure(item, "ik", f"place: {outcome.detail}"))
+            return "failure"
+        self.cell.settle(self.cfg.settle_s)
+        self.placed.append(box)
+        final = self.cell.true_box(box)
+        failures = [Failure(item, OUTCOME_KINDS[outcome.failure], outcome.detail)] if outcome.failure else []
+        neighbours = {j: self.cell.true_box(j) for j in before}
+        failures += judge_placement(item, final, before, neighbours, self.frame, self.cfg)
+        self.failures += failures
+        true_dims = (max(truth_in_hand.footprint), min(truth_in_hand.footprint), truth_in_hand.height)
+        self.items.append({
+            "item": item, "box": box,
+            "measured_mm": [_mm(m.length), _mm(m.width), _mm(m.height)],
+            "true_mm": [_mm(v) for v in true_dims],
+            "dim_error_mm": _mm(max(abs(a - b) for a, b in zip((m.length, m.width, m.height), true_dims))),
+            "cells": list(cells),
+            "plan": {k: getattr(plan.placement, k) for k in ("x", "y", "z", "rotated")},
+            "target_mm": [_mm(v) for v in plan.target], "final_mm": [_mm(v) for v in final.bottom_center],
+            "placement_error_mm": _mm(np.linalg.norm(final.bottom_center[:2] - plan.target[:2])),
+            "yaw_error_deg": _axis_yaw_error(plan.yaw, final),
+            "heightmap_error_mm": {"mean": _mm(hm_err.mean()), "max": _mm(hm_err.max())},
+            "max_contact_n": round(outcome.max_contact_force, 3),
+            "decision_ms": round(plan.decision_ms, 3),
+            "failures": [f.kind for f in failures],
+        })
+        return "failure" if failures else None
+
+    def record(self, end_reason: str, wall_s: float, setup_s: float) -> EpisodeRecord:
+        cfg, packed = self.cfg, self.items
+        reason, _, detail = end_reason.partition(": ")
+        planned_cells = sum(int(np.prod(it["cells"])) for it in packed)
+        b = cfg.buffer_cm / 100.0
+        inflated_m3 = sum((l / 1000 + 2 * b) * (w / 1000 + 2 * b) * h / 1000
+                          for l, w, h in (it["measured_mm"] for it in packed))
+        loss = (planned_cells * self.frame.cell**3 - inflated_m3) / float(np.prod(self.frame.inner_size))
+        return EpisodeRecord(
+            episode=0, seed=cfg.seed, policy=cfg.policy, buffer_cm=cfg.buffer_cm, noise=cfg.noise,
+            items_packed=len(packed),
+            utilization=round(true_utilization(self.cell.true_boxes(), self.frame), 6),
+            success=not self.failures and reason in NORMAL_ENDS, failures=list(self.failures),
+            placement_error_mm=Stat.of(it["placement_error_mm"] for it in packed),
+            dim_error_mm=Stat.of(it["dim_error_mm"] for it in packed),
+            heightmap_error_mm=Stat(
+                Stat.of(it["heightmap_error_mm"]["mean"] for it in packed).mean,
+                Stat.of(it["heightmap_error_mm"]["max"] for it in packed).max),
+            wall_s=round(wall_s, 3), setup_s=round(setup_s, 3), sim_s=round(float(self.cell.data.time), 4),
+            planned_utilization=round(planned_cells / float(np.prod(self.bin_size)), 6),
+            discretization_loss=round(float(loss), 6),
+            end_reason=reason, end_detail=detail[:MAX_DETAIL],
+            decision_ms=round(float(np.mean([it["decision_ms"] for it in packed])), 3) if packed else None,
+            items=packed,
+        )
+
+
+def run_episode(cell_config: CellConfig, cfg: EpisodeConfig, video: VideoOutput | None = None,
+                progress: bool = False) -> EpisodeRecord:
+    """One full episode; the record's `episode` index and `key` are set by the caller."""
+    t0 = time.perf_counter()
+    ep = Episode(cell_config, cfg)
+    setup_s = time.perf_counter() - t0
+    limit = cfg.max_items or len(ep.cell.boxes_spec)  # no pile outlasts its own boxes
+    end = "max_items" if cfg.max_items else "source_empty"
+    filming = EpisodeRecorder(ep.cell.model, ep.cell.data, video) if video else contextlib.nullcontext()
+    try:
+        with filming as ep.recorder, tqdm(total=limit, unit="item", desc=f"seed {cfg.seed}", disable=not progress,
+                                          leave=False) as bar:
+            for item in range(limit):
+                ep.show_status(item)
+                reason = ep.step(item)
+                if reason is not None:
+                    end = reason
+                    break
+                bar.update()
+            if ep.recorder is not None:  # one still second of the final state
+                ep.show_status(len(ep.items))
+                for _ in range(int(ep.recorder.settings.fps)):
+                    ep.recorder.capture()
+    finally:
+        ep.cameras.close()
+    return ep.record(end, time.perf_counter() - t0, setup_s)
+
+
+@dataclass(frozen=True)
+class EpisodeWithVideo:
+    """`run_episode` filming each episode to `out_dir/episode_seed<seed>.mp4` (picklable)."""
+
+    out_dir: Path
+    settings: VideoSettings
+
+    def __call__(self, cell_config: CellConfig, cfg: EpisodeConfig) -> EpisodeRecord:
+        return run_episode(cell_config, cfg, VideoOutput(video_file(self.out_dir, cfg.seed), self.settings),
+                           progress=True)

@@ -1,0 +1,45 @@
+"""What one pick-and-pack episode does and how its failures are judged.
+
+Kept apart from the episode loop so `cell.config.CellConfig` can nest it (the loop
+imports the config, not the other way round) and `--config FILE.toml` can set every
+field in an `[episode]` table. Plain types only (0 and "" mean "none"), as the TOML
+loader wants. The contact-force limit for `collision` is `motion.max_placement_force`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+from policy.errors import InputError
+
+# A buffer is added on every side of each box's measured footprint. Beyond a few cm it
+# costs a whole box width of space per item and stops being a safety margin.
+MAX_BUFFER_CM = 5.0
+
+
+@dataclass(frozen=True)
+class EpisodeConfig:
+    policy: str = "gopt"
+    checkpoint: str = ""  # "": the policy's shipped checkpoint
+    buffer_cm: float = 0.7  # the paper's real-cell buffer
+    noise: str = "nominal"  # sensing noise profile (perception.noise)
+    max_items: int = 0  # 0: until the source bin is empty or nothing fits
+    seed: int = 0
+    # Failure thresholds.
+    tilt_limit_deg: float = 10.0  # a settled box tilted more than this has toppled
+    displacement_limit_mm: float = 10.0  # a placed neighbour moved more than this
+    rim_margin_mm: float = 5.0  # tolerated overhang past the walls or above the rim
+    settle_s: float = 1.5  # longest extra wait for the bin to come to rest after a release
+
+    def __post_init__(self) -> None:
+        """InputError for values no experiment means."""
+        if not (math.isfinite(self.buffer_cm) and 0.0 <= self.buffer_cm <= MAX_BUFFER_CM):
+            raise InputError(f"buffer must be between 0 and {MAX_BUFFER_CM:g} cm, got {self.buffer_cm:g}")
+        if self.max_items < 0:
+            raise InputError(f"max items must be positive (0: no cap), got {self.max_items}")
+        for f in fields(self):
+            if f.name.endswith(("_deg", "_mm", "_s")):
+                value = getattr(self, f.name)
+                if not (math.isfinite(value) and value > 0):
+                    raise InputError(f"episode.{f.name} must be a positive number, got {value}")

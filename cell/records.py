@@ -1,0 +1,259 @@
+"""The per-episode JSONL record (SPEC §7), its crash-safe writer and the run summary.
+
+An episode's record is one JSON object on one line of `episodes.jsonl`. Lines are
+appended with a single `write` followed by `fsync`, so a run killed at any moment
+leaves only complete lines; a torn tail (a line without its newline, possible only if
+the machine itself died mid-write) is cut off the next time the file is opened for
+appending, so every line a reader sees is whole and earlier lines are never touched.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import json
+import math
+import os
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, Iterator, Sequence
+
+from policy.errors import InputError
+
+FAILURE_KINDS = ("collision", "toppled", "displaced", "outside", "dropped", "ik")
+# Fields that measure the host machine rather than the episode: the only ones allowed
+# to differ between two runs of the same seed and config.
+TIMING_FIELDS = ("wall_s", "setup_s", "decision_ms")
+
+
+@dataclass(frozen=True)
+class Failure:
+    item: int | None  # index of the item being handled when it was detected
+    kind: str  # one of FAILURE_KINDS
+    detail: str
+
+    def __post_init__(self) -> None:
+        if self.kind not in FAILURE_KINDS:
+            raise ValueError(f"unknown failure kind {self.kind!r}")
+
+
+@dataclass(frozen=True)
+class Stat:
+    """Mean and max of a set of non-negative errors; None when there was nothing to measure."""
+
+    mean: float | None
+    max: float | None
+
+    @classmethod
+    def of(cls, values: Iterable[float]) -> "Stat":
+        vals = [float(v) for v in values]
+        if not vals:
+            return cls(None, None)
+        return cls(round(sum(vals) / len(vals), 4), round(max(vals), 4))
+
+
+@dataclass
+class EpisodeRecord:
+    """One episode, as written to `episodes.jsonl` (SPEC §7 fields first, then extras)."""
+
+    episode: int
+    seed: int
+    policy: str
+    buffer_cm: float
+    noise: str
+    items_packed: int = 0
+    utilization: float = 0.0  # true box volume fully inside the bin / bin volume
+    success: bool = False
+    failures: list[Failure] = field(default_factory=list)
+    placement_error_mm: Stat = Stat(None, None)
+    dim_error_mm: Stat = Stat(None, None)
+    heightmap_error_mm: Stat = Stat(None, None)
+    wall_s: float = 0.0
+    sim_s: float = 0.0
+    # extras
+    key: str = ""  # identity of (cell config, episode config): what a resumed sweep skips
+    planned_utilization: float = 0.0  # what the plan believed it packed (measured dims)
+    discretization_loss: float = 0.0  # bin fraction lost rounding inflated footprints up to cells
+    # max_items | source_empty | no_fit | failure | unpickable | unmeasurable | no_heightmap | error
+    end_reason: str = ""
+    end_detail: str = ""  # what perception or the cell said, for the reasons that need it
+    setup_s: float = 0.0  # wall time of building the cell (scene, pile drop, IK seeds), part of wall_s
+    decision_ms: float | None = None  # mean planning latency (PG + policy), host-dependent
+    items: list[dict[str, Any]] = field(default_factory=list)  # per-item details
+    error: str | None = None  # set when the episode crashed; the record is kept, not lost
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def crash_record(
+    episode: int, seed: int, policy: str, buffer_cm: float, noise: str, key: str, error: str
+) -> EpisodeRecord:
+    """The record of an episode that raised: failed, with its error, so sweeps go on."""
+    return EpisodeRecord(
+        episode=episode, seed=seed, policy=policy, buffer_cm=buffer_cm, noise=noise,
+        key=key, end_reason="error", error=error,
+    )
+
+
+def without_timings(record: dict[str, Any]) -> dict[str, Any]:
+    """The record minus host-dependent timings (per item too): equal for equal seed and config."""
+    out = {k: v for k, v in record.items() if k not in TIMING_FIELDS}
+    if "items" in out:
+        out["items"] = [without_timings(item) for item in out["items"]]
+    return out
+
+
+def _encode(record: dict[str, Any]) -> bytes:
+    return (json.dumps(record, sort_keys=True, allow_nan=False) + "\n").encode()
+
+
+class JsonlAppender:
+    """Append-only JSONL file; each `append` is one `write` + `fsync` of a whole line."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        _cut_torn_tail(self.path)
+        self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+
+    def append(self, record: dict[str, Any]) -> None:
+        data = _encode(record)
+        written = os.write(self._fd, data)
+        if written != len(data):  # only a full disk does this; cut the torn line off
+            os.ftruncate(self._fd, os.lseek(self._fd, 0, os.SEEK_END) - written)
+            raise OSError(f"short write to {self.path} ({written} of {len(data)} bytes)")
+        os.fsync(self._fd)
+
+    def close(self) -> None:
+        if self._fd >= 0:
+            os.close(self._fd)
+            self._fd = -1
+
+    def __enter__(self) -> "JsonlAppender":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _cut_torn_tail(path: Path) -> None:
+    if not path.exists() or path.stat().st_size == 0:
+        return
+    with open(path, "rb+") as f:
+        data = f.read()
+        if data.endswith(b"\n"):
+            return
+        f.truncate(data.rfind(b"\n") + 1)
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def read_jsonl(path: str | Path) -> list[dict[str, Any]]:
+    """The complete records in `path` (none if it does not exist); a torn tail is ignored."""
+    path = Path(path)
+    if not path.exists():
+        return []
+    try:
+        lines = path.read_bytes().split(b"\n")[:-1]  # the piece after the last \n is torn
+        return [json.loads(line) for line in lines if line.strip()]
+    except (OSError, ValueError) as exc:
+        raise InputError(f"cannot read earlier results in {path}: {exc}") from None
+
+
+def _mean(values: Sequence[float]) -> float | None:
+    return round(sum(values) / len(values), 6) if values else None
+
+
+def summarize(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """The `--json` summary of SPEC §7 over a set of episode records."""
+    items = sum(r["items_packed"] for r in records)
+    placement = [r["placement_error_mm"]["mean"] for r in records]
+    return {
+        "episodes": len(records),
+        "success_rate": _mean([float(r["success"]) for r in records]),
+        "utilization_mean": _mean([r["utilization"] for r in records]),
+        "utilization_success_mean": _mean([r["utilization"] for r in records if r["success"]]),
+        "items_packed_mean": _mean([r["items_packed"] for r in records]),
+        "placement_error_mm_mean": _mean([p for p in placement if p is not None]),
+        "wall_s_per_item": round(sum(r["wall_s"] for r in records) / items, 4) if items else None,
+        "sim_s_per_item": round(sum(r["sim_s"] for r in records) / items, 4) if items else None,
+        "failures": failure_counts(records),
+        "end_reasons": dict(sorted(Counter(r["end_reason"] for r in records).items())),
+        "errors": sum(1 for r in records if r.get("error")),
+    }
+
+
+def failure_counts(records: Iterable[dict[str, Any]]) -> dict[str, int]:
+    counts = dict.fromkeys(FAILURE_KINDS, 0)
+    for r in records:
+        for f in r["failures"]:
+            counts[f["kind"]] += 1
+    return counts
+
+
+def format_summary(summary: dict[str, Any]) -> str:
+    """A one-screen text version of `summarize` for people."""
+
+    def pct(x: float | None) -> str:
+        return "-" if x is None else f"{100 * x:.1f}%"
+
+    def num(x: float | None, fmt: str) -> str:
+        return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, fmt)
+
+    fails = ", ".join(f"{k} {v}" for k, v in summary["failures"].items() if v) or "none"
+    return "\n".join([
+        f"episodes            {summary['episodes']}  (crashed: {summary['errors']})",
+        f"success rate        {pct(summary['success_rate'])}",
+        f"utilization         {pct(summary['utilization_mean'])} all, "
+        f"{pct(summary['utilization_success_mean'])} successful",
+        f"items packed        {num(summary['items_packed_mean'], '.1f')} per episode",
+        f"placement error     {num(summary['placement_error_mm_mean'], '.2f')} mm mean",
+        f"failures            {fails}",
+        f"episodes ended by   {', '.join(f'{k} {v}' for k, v in summary['end_reasons'].items())}",
+        f"time per item       {num(summary['wall_s_per_item'], '.2f')} s wall, "
+        f"{num(summary['sim_s_per_item'], '.2f')} s simulated",
+    ])
+
+
+@contextlib.contextmanager
+def atomic_output(path: str | Path) -> Iterator[Path]:
+    """Yield a temporary path beside `path`; rename it over `path` only if the block succeeds.
+
+    Readers see either the old file or the complete new one, never a partial file.
+    The temporary name keeps the suffix, so tools that infer formats from it still work.
+    """
+    path = Path(path)
+    tmp = path.with_name(f".{path.stem}.partial-{os.getpid()}{path.suffix}")
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def check_out_dir(path: str | Path) -> Path:
+    """InputError unless `path` is, or can be created as, a writable folder; creates nothing.
+
+    Called before any work starts, so a bad `--out` fails at once and leaves nothing.
+    """
+    path = Path(path)
+    probe = path
+    while not probe.exists():
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if not probe.is_dir():
+        raise InputError(f"output folder {path} is not usable: {probe} is not a folder")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise InputError(f"output folder {path} is not writable")
+    return path
+
+
+def make_out_dir(path: str | Path) -> Path:
+    path = check_out_dir(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"cannot create output folder {path}: {exc.strerror}") from None
+    return path

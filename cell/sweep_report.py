@@ -1,0 +1,118 @@
+"""`sweep.csv` and `sweep.png`: the buffer trade-off per (buffer, noise), with 95% intervals.
+
+Failure rates get Wilson score intervals (sound for small counts and rates near 0 or
+1); mean utilizations get a seeded percentile bootstrap, so the report is deterministic.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from cell.records import FAILURE_KINDS, atomic_output
+
+Z95 = 1.959964
+BOOTSTRAP_SAMPLES = 2000
+
+
+def wilson_interval(successes: int, n: int) -> tuple[float, float]:
+    if n == 0:
+        return (math.nan, math.nan)
+    p = successes / n
+    denom = 1 + Z95**2 / n
+    centre = (p + Z95**2 / (2 * n)) / denom
+    half = Z95 * math.sqrt(p * (1 - p) / n + Z95**2 / (4 * n * n)) / denom
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def bootstrap_mean_interval(values: Sequence[float], seed: int = 0) -> tuple[float, float]:
+    if len(values) == 0:
+        return (math.nan, math.nan)
+    x = np.asarray(values, dtype=float)
+    idx = np.random.default_rng(seed).integers(0, len(x), size=(BOOTSTRAP_SAMPLES, len(x)))
+    means = x[idx].mean(axis=1)
+    return (float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5)))
+
+
+def _mean(values: Sequence[float]) -> float:
+    return float(np.mean(values)) if len(values) else math.nan
+
+
+def sweep_rows(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """One row per (buffer, noise), sorted by noise then buffer."""
+    groups: dict[tuple[str, float], list[dict[str, Any]]] = {}
+    for r in records:
+        groups.setdefault((r["noise"], r["buffer_cm"]), []).append(r)
+    rows = []
+    for (noise, buffer), rs in sorted(groups.items()):
+        n = len(rs)
+        ok = [r for r in rs if r["success"]]
+        failed = n - len(ok)
+        uti_ok = [r["utilization"] for r in ok]
+        fail_lo, fail_hi = wilson_interval(failed, n)
+        uti_lo, uti_hi = bootstrap_mean_interval(uti_ok)
+        placement = [r["placement_error_mm"]["mean"] for r in rs if r["placement_error_mm"]["mean"] is not None]
+        placement_max = [r["placement_error_mm"]["max"] for r in rs if r["placement_error_mm"]["max"] is not None]
+        row: dict[str, Any] = {
+            "buffer_cm": buffer, "noise": noise, "episodes": n, "successes": len(ok),
+            "success_rate": len(ok) / n, "failure_rate": failed / n,
+            "failure_rate_ci_lo": fail_lo, "failure_rate_ci_hi": fail_hi,
+            "utilization_mean": _mean([r["utilization"] for r in rs]),
+            "utilization_success_mean": _mean(uti_ok),
+            "utilization_success_ci_lo": uti_lo, "utilization_success_ci_hi": uti_hi,
+            "items_packed_mean": _mean([r["items_packed"] for r in rs]),
+            "placement_error_mm_mean": _mean(placement),
+            "placement_error_mm_max": max(placement_max) if placement_max else math.nan,
+            "crashed": sum(1 for r in rs if r.get("error")),
+        }
+        for kind in FAILURE_KINDS:
+            row[f"failures_{kind}"] = sum(1 for r in rs for f in r["failures"] if f["kind"] == kind)
+        rows.append(row)
+    return rows
+
+
+def _fmt(value: Any) -> Any:
+    if isinstance(value, float):
+        return "" if math.isnan(value) else f"{value:.6g}"
+    return value
+
+
+def write_csv(rows: Sequence[dict[str, Any]], path: str | Path) -> None:
+    with atomic_output(path) as tmp:
+        with open(tmp, "w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+            writer.writeheader()
+            writer.writerows({k: _fmt(v) for k, v in row.items()} for row in rows)
+
+
+def write_plot(rows: Sequence[dict[str, Any]], path: str | Path) -> None:
+    """Left: utilization of successful episodes; right: failure rate; one line per noise."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax_u, ax_f) = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
+    for noise in sorted({r["noise"] for r in rows}):
+        rs = sorted((r for r in rows if r["noise"] == noise), key=lambda r: r["buffer_cm"])
+        b = [r["buffer_cm"] for r in rs]
+        line, = ax_u.plot(b, [100 * r["utilization_success_mean"] for r in rs], "o-", label=noise)
+        ax_u.fill_between(b, [100 * r["utilization_success_ci_lo"] for r in rs],
+                          [100 * r["utilization_success_ci_hi"] for r in rs], color=line.get_color(), alpha=0.2)
+        ax_f.plot(b, [100 * r["failure_rate"] for r in rs], "o-", color=line.get_color(), label=noise)
+        ax_f.fill_between(b, [100 * r["failure_rate_ci_lo"] for r in rs],
+                          [100 * r["failure_rate_ci_hi"] for r in rs], color=line.get_color(), alpha=0.2)
+    ax_u.set(xlabel="buffer per side (cm)", ylabel="utilization, successful episodes (%)",
+             title="Utilization (95% bootstrap CI)")
+    ax_f.set(xlabel="buffer per side (cm)", ylabel="failed episodes (%)", ylim=(-2, 102),
+             title="Failure rate (95% Wilson CI)")
+    for ax in (ax_u, ax_f):
+        ax.grid(alpha=0.3)
+        ax.legend(title="noise")
+    with atomic_output(path) as tmp:
+        fig.savefig(tmp, dpi=120)
+    plt.close(fig)

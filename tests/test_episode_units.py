@@ -1,0 +1,34 @@
+"""Hand-worked pieces of the episode loop: metres to cells, yaw errors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cell.episode import _axis_yaw_error, to_cells
+from cell.sim import TrueBox
+
+
+@pytest.mark.parametrize("metres,cells", [
+    (0.070, 10),  # an exact multiple (10 x 7 mm) despite float noise
+    (0.0701, 11),  # a tenth of a millimetre more needs a whole cell more
+    (0.0699, 10),
+    (0.120 + 2 * 0.007, 20),  # a 12 cm box with a 0.7 cm buffer on both sides
+    (0.120, 18),  # 17.14 cells -> 18
+])
+def test_to_cells_rounds_up_to_whole_cells(metres, cells):
+    assert to_cells(metres, 0.007) == cells
+
+
+def _box(yaw_deg, footprint):
+    return TrueBox(index=0, pos=np.zeros(3), quat=np.array([1.0, 0, 0, 0]), size=np.array([*footprint, 0.1]),
+                   up_axis=2, footprint=footprint, height=0.1, yaw=np.deg2rad(yaw_deg), tilt_deg=0.0,
+                   speed=0.0, location="packing")
+
+
+def test_yaw_error_compares_the_long_axes_modulo_half_a_turn():
+    assert _axis_yaw_error(0.0, _box(0.5, (0.12, 0.08))) == pytest.approx(0.5)
+    assert _axis_yaw_error(0.0, _box(179.0, (0.12, 0.08))) == pytest.approx(1.0)
+    # the first footprint axis is the short one: the long axis is 90 degrees further
+    assert _axis_yaw_error(np.pi / 2, _box(-0.3, (0.08, 0.12))) == pytest.approx(0.3)
+    assert _axis_yaw_error(0.0, _box(90.0, (0.12, 0.08))) == pytest.approx(90.0)

@@ -1,0 +1,122 @@
+"""The JSONL record, its crash-safe appender, atomic outputs and the run summary."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from cell.records import (
+    EpisodeRecord, Failure, JsonlAppender, Stat, atomic_output, check_out_dir, read_jsonl,
+    summarize, without_timings,
+)
+from cell.sweep_report import bootstrap_mean_interval, sweep_rows, wilson_interval, write_csv, write_plot
+from policy.errors import InputError
+
+SPEC_KEYS = {
+    "episode", "seed", "policy", "buffer_cm", "noise", "items_packed", "utilization", "success",
+    "failures", "placement_error_mm", "dim_error_mm", "heightmap_error_mm", "wall_s", "sim_s",
+}
+
+
+def _record(seed, success=True, uti=0.6, items=10, wall=5.0, placement=(1.0, 3.0), kind=None, noise="none", buffer=0.7):
+    return EpisodeRecord(
+        episode=seed, seed=seed, policy="bestfit", buffer_cm=buffer, noise=noise, items_packed=items,
+        utilization=uti, success=success, failures=[Failure(2, kind, "x")] if kind else [],
+        placement_error_mm=Stat.of(placement), wall_s=wall, sim_s=2 * wall,
+    ).to_dict()
+
+
+def test_record_has_the_spec_fields_with_their_shapes():
+    r = _record(3, kind="toppled")
+    assert SPEC_KEYS <= set(r)
+    assert r["failures"] == [{"item": 2, "kind": "toppled", "detail": "x"}]
+    assert r["placement_error_mm"] == {"mean": 2.0, "max": 3.0}
+    assert r["dim_error_mm"] == {"mean": None, "max": None}
+    json.dumps(r, allow_nan=False)
+    with pytest.raises(ValueError):
+        Failure(0, "exploded", "")
+
+
+def test_summary_is_hand_checkable():
+    records = [_record(0, uti=0.6, items=10, wall=4.0), _record(1, success=False, uti=0.5, items=6, wall=4.0,
+                                                                placement=(3.0, 5.0), kind="collision")]
+    s = summarize(records)
+    assert s["episodes"] == 2 and s["success_rate"] == 0.5
+    assert s["utilization_mean"] == pytest.approx(0.55) and s["utilization_success_mean"] == pytest.approx(0.6)
+    assert s["items_packed_mean"] == 8 and s["placement_error_mm_mean"] == pytest.approx(3.0)
+    assert s["wall_s_per_item"] == pytest.approx(0.5) and s["sim_s_per_item"] == pytest.approx(1.0)
+    assert s["failures"]["collision"] == 1 and s["failures"]["toppled"] == 0
+
+
+def test_appender_keeps_whole_lines_and_cuts_a_torn_tail(tmp_path):
+    path = tmp_path / "episodes.jsonl"
+    with JsonlAppender(path) as out:
+        out.append(_record(0))
+        out.append(_record(1))
+    with open(path, "ab") as f:  # what a machine dying mid-write could leave
+        f.write(b'{"episode": 2, "se')
+    assert [r["seed"] for r in read_jsonl(path)] == [0, 1]
+    intact = path.read_bytes()[: path.read_bytes().rfind(b"\n") + 1]
+    with JsonlAppender(path) as out:
+        out.append(_record(3))
+    data = path.read_bytes()
+    assert data.startswith(intact) and [r["seed"] for r in read_jsonl(path)] == [0, 1, 3]
+    assert all(json.loads(line) for line in data.splitlines())
+
+
+def test_timings_are_the_only_fields_dropped_for_determinism():
+    a, b = _record(0), _record(0)
+    b["wall_s"], b["decision_ms"] = 9.0, 3.5
+    assert a != b and without_timings(a) == without_timings(b)
+    b["sim_s"] += 0.002
+    assert without_timings(a) != without_timings(b)
+
+
+def test_atomic_output_leaves_old_file_on_failure_and_nothing_partial(tmp_path):
+    path = tmp_path / "sweep.csv"
+    path.write_text("old\n")
+    with pytest.raises(RuntimeError):
+        with atomic_output(path) as tmp:
+            tmp.write_text("half")
+            raise RuntimeError("killed")
+    assert path.read_text() == "old\n" and list(tmp_path.iterdir()) == [path]
+    with atomic_output(path) as tmp:
+        tmp.write_text("new\n")
+    assert path.read_text() == "new\n" and list(tmp_path.iterdir()) == [path]
+
+
+def test_out_dir_check_refuses_a_path_under_a_file(tmp_path):
+    (tmp_path / "afile").write_text("")
+    with pytest.raises(InputError, match="not a folder"):
+        check_out_dir(tmp_path / "afile" / "out")
+    assert check_out_dir(tmp_path / "new" / "deeper") == tmp_path / "new" / "deeper"
+    assert not (tmp_path / "new").exists()
+
+
+def test_intervals_match_hand_values():
+    lo, hi = wilson_interval(0, 20)  # the "rule of three"-like Wilson bound for 0/20
+    assert lo == 0.0 and hi == pytest.approx(0.1611, abs=1e-3)
+    lo, hi = wilson_interval(10, 20)
+    assert lo == pytest.approx(0.2993, abs=1e-3) and hi == pytest.approx(0.7007, abs=1e-3)
+    assert bootstrap_mean_interval([0.5] * 5) == (0.5, 0.5)
+    lo, hi = bootstrap_mean_interval([0.4, 0.6] * 10)
+    assert lo < 0.5 < hi
+
+
+def test_sweep_rows_csv_and_plot(tmp_path):
+    records = [_record(s, noise=n, buffer=b, success=(b > 0 or s % 2 == 0), uti=0.6 + 0.1 * (b == 0),
+                       kind=None if (b > 0 or s % 2 == 0) else "collision")
+               for n in ("nominal", "high") for b in (0.0, 0.7) for s in range(4)]
+    rows = sweep_rows(records)
+    assert [(r["noise"], r["buffer_cm"]) for r in rows] == [("high", 0.0), ("high", 0.7), ("nominal", 0.0), ("nominal", 0.7)]
+    zero = rows[0]
+    assert zero["episodes"] == 4 and zero["success_rate"] == 0.5 and zero["failures_collision"] == 2
+    assert zero["utilization_success_mean"] == pytest.approx(0.7)
+    assert rows[1]["failure_rate"] == 0.0 and rows[1]["failures_collision"] == 0
+    write_csv(rows, tmp_path / "sweep.csv")
+    write_plot(rows, tmp_path / "sweep.png")
+    lines = (tmp_path / "sweep.csv").read_text().splitlines()
+    assert len(lines) == 5 and lines[0].startswith("buffer_cm,noise,episodes,")
+    assert (tmp_path / "sweep.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["sweep.csv", "sweep.png"]
