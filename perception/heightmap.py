@@ -1,9 +1,20 @@
 """Packing-bin heightmap on the planning grid from one overhead depth frame.
 
-Pipeline: points in the bin frame -> median filter on their heights (drops speckle and
+Pipeline: frame levelled on the bin's rim (perception.rim: the calibration's height and
+tilt error taken out) -> points in the bin frame -> median filter on their heights (drops speckle and
 depth noise, keeps edges) -> drop steep points (box sides and wall faces say nothing
 about the height of a top) and points within a margin of the walls -> per-cell
 maximum -> occlusion bound -> integer cells. Several views fuse per cell (below).
+
+Rounding to cells: a height is rounded up to the next cell boundary only when it
+exceeds the boundary below by more than a margin, ceil((h - margin) / cell). The
+margin is the frame's depth noise, 3 sigma of the raw rim heights around their
+plane (a flat floor's per-cell maximum of noisy points otherwise reads a cell high),
+at least `ceil_tolerance` cells (float noise on exact multiples, the noise-free
+case) and at most `max_round_margin_m`: the cell releases a box `motion.release_gap`
+(2 mm) above its planned level, so a surface that much above a cell boundary is met
+by a released box, not pushed into by a moving one. Cells may therefore read up to
+the margin lower than the true surface, never more.
 
 Ground-truth rule this reproduces: a cell's height is the highest surface over any
 part of the cell's square (not just its centre), so a box planned on a cell never
@@ -32,6 +43,7 @@ import numpy as np
 from numba import njit
 
 from perception.camera import DepthFrame, Pose, valid_depth
+from perception.rim import level_to_rim
 from perception.surface import surface_points
 
 
@@ -64,7 +76,10 @@ class HeightmapConfig:
     # take their neighbours' heights
     wall_margin_m: float = 0.006
     edge_step_m: float = 0.002  # height step between neighbours that makes an occluding edge
-    ceil_tolerance: float = 0.05  # cells: height h -> ceil(h / cell - tol)
+    ceil_tolerance: float = 0.05  # cells: the least rounding margin, h -> ceil(h / cell - tol)
+    noise_sigmas: float = 3.0  # rounding margin = this x the frame's depth noise (rim spread) ...
+    max_round_margin_m: float = 0.002  # ... at most this: the place's release gap (motion.release_gap)
+    level_on_rim: bool = True  # refer heights to the rim plane fitted in each frame (perception.rim)
     fill_iterations: int = 2  # cells without points take seen neighbours' heights this far
     min_coverage: float = 0.5  # fraction of cells observed for the heightmap to be valid
 
@@ -81,6 +96,7 @@ class HeightmapResult:
     observed: np.ndarray  # (L, W) bool, at least one point of a top surface fell in the cell
     occluded: np.ndarray  # (L, W) bool, raised (or filled) by the occlusion rule
     coverage: float  # fraction of observed cells
+    round_margin_m: float = 0.0  # heights up to this above a cell boundary stay in the cell below
 
 
 def heights_to_cells(heights_m: np.ndarray, cell: float, max_cells: int, tol: float) -> np.ndarray:
@@ -198,10 +214,15 @@ class _View:
     measured: np.ndarray  # max of the points in each cell (-inf: none): the evidence
     bound: np.ndarray  # conservative height (-inf: unknown), never below the truth
     coverage: float
+    noise_m: float  # depth noise (std) seen on the rim; 0 when the rim was not fitted
 
 
 def _view(frame: DepthFrame, grid: BinGrid, cfg: HeightmapConfig) -> _View:
     L, W, _ = grid.shape
+    noise = 0.0
+    if cfg.level_on_rim:
+        frame, rim = level_to_rim(frame, grid.pose, grid.inner_size, cfg.median_px, cfg.steep_slope)
+        noise = rim.sigma_m
     xyz, steep = surface_points(frame, grid.pose, cfg.median_px, cfg.steep_slope, cfg.median_max_change_m)
     cam = grid.pose.inverse().apply(frame.pose.t)
     z_max = grid.inner_size[2] + cfg.max_above_rim_m
@@ -210,7 +231,7 @@ def _view(frame: DepthFrame, grid: BinGrid, cfg: HeightmapConfig) -> _View:
     )
     walls = _wall_shadow(cam, grid)
     shadow = np.maximum(shadow, np.where(walls > 0.0, walls, -np.inf))
-    return _View(measured, np.maximum(measured, shadow), float(np.isfinite(measured).mean()))
+    return _View(measured, np.maximum(measured, shadow), float(np.isfinite(measured).mean()), noise)
 
 
 def build_heightmap(
@@ -249,14 +270,17 @@ def build_heightmap(
     near_seen = _fill_unseen(np.where(observed, best, -np.inf), observed, cfg.fill_iterations)
     heights = np.where(observed, best, np.fmax(np.where(known, best, np.nan), near_seen))
     heights = np.where(np.isnan(heights), grid.inner_size[2], heights)  # unseen, unexplained: full
+    least = cfg.ceil_tolerance * grid.cell
+    margin = float(np.clip(cfg.noise_sigmas * max(v.noise_m for v in views), least, max(cfg.max_round_margin_m, least)))
     with np.errstate(invalid="ignore"):
-        occluded = ~observed | (np.abs(upper - measured) > cfg.ceil_tolerance * grid.cell)
+        occluded = ~observed | (np.abs(upper - measured) > margin)
     return HeightmapResult(
         ok=True,
         reason="; ".join(problems),
-        heightmap=heights_to_cells(heights, grid.cell, H, cfg.ceil_tolerance),
+        heightmap=heights_to_cells(heights, grid.cell, H, margin / grid.cell),
         heights_m=heights,
         observed=observed,
         occluded=occluded,
         coverage=float(observed.mean()),
+        round_margin_m=margin,
     )
