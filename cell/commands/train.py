@@ -1,13 +1,130 @@
-"""`gopt-cell train` (not implemented yet)."""
+"""`gopt-cell train`: PPO training of GOPT, resumable, with CSV log, curve and checkpoints.
+
+Configuration: the paper's defaults, then `--preset`, then `--config FILE.toml`
+(sections [ppo], [env], [network], key `seed`), then the flags given explicitly.
+A directory that already holds a run is resumed (its saved config wins, except
+`--total-steps`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import tomllib
+from dataclasses import replace
+from pathlib import Path
 
 from policy.errors import InputError
 
-HELP = "train (not implemented yet)"
+HELP = "train the GOPT policy with PPO (resumable)"
+
+# PPOConfig fields that have a flag of the same name
+PPO_FLAGS = {
+    "num_envs": int, "num_steps": int, "minibatch_size": int, "update_epochs": int, "learning_rate": float,
+    "ent_coef": float, "clip_coef": float, "gae_lambda": float, "max_grad_norm": float,
+}
 
 
-def add_arguments(parser):
-    pass
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", type=Path, help="TOML file with [ppo], [env], [network] sections")
+    parser.add_argument("--preset", default="paper", help="named settings from policy.ppo.PRESETS (default: paper)")
+    parser.add_argument("--out", type=Path, default=Path("runs/train"), help="run directory (default runs/train)")
+    parser.add_argument("--total-steps", type=int, help="env steps to train for (also the lr-decay horizon)")
+    parser.add_argument("--device", default="cpu", choices=("cpu", "cuda"))
+    parser.add_argument("--seed", type=int)
+    parser.add_argument("--threads", type=int, help="torch CPU threads (e.g. 1 to leave a core free)")
+    parser.add_argument("--eval-every", type=int, default=200_000, help="env steps between evaluations (0: none)")
+    parser.add_argument("--eval-instances", type=int, default=100, help="first N sequences of the test file")
+    parser.add_argument("--eval-dataset", type=Path, help="test file (default policy/data/rs10_test.npz)")
+    parser.add_argument("--checkpoint-every", type=int, default=100_000, help="env steps between checkpoints")
+    parser.add_argument("--resume", action="store_true", help="require an existing run in --out and continue it")
+    parser.add_argument("--bin-size", type=int, nargs=3, metavar=("L", "W", "H"))
+    parser.add_argument("--normalization", choices=("per_axis", "max_dim"))
+    parser.add_argument("--transformer", choices=("pt", "none", "mlp"), help="ablation: pt | none | mlp")
+    parser.add_argument("--norm-adv", action=argparse.BooleanOptionalAction, default=None)
+    parser.add_argument("--bf16-rollout", action=argparse.BooleanOptionalAction, default=None)
+    for name, kind in PPO_FLAGS.items():
+        parser.add_argument(f"--{name.replace('_', '-')}", type=kind, dest=name)
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--json", action="store_true", help="print the summary as one JSON line")
 
 
-def run(args):
-    raise InputError("'train' is not implemented yet")
+def read_toml(path: Path) -> dict:
+    try:
+        with path.open("rb") as f:
+            return tomllib.load(f)
+    except FileNotFoundError:
+        raise InputError(f"config file not found: {path}") from None
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise InputError(f"cannot read config {path}: {exc}") from None
+
+
+def build_config(args: argparse.Namespace):
+    from policy.ppo import PRESETS, TrainConfig
+
+    if args.preset not in PRESETS:
+        raise InputError(f"unknown preset '{args.preset}'; choose from {', '.join(PRESETS)}")
+    layers = [PRESETS[args.preset]]
+    if args.config is not None:
+        layers.append(read_toml(args.config))
+    merged: dict = {"ppo": {}, "env": {}, "network": {}}
+    for layer in layers:
+        for key, value in layer.items():
+            if isinstance(value, dict):
+                merged.setdefault(key, {}).update(value)
+            else:
+                merged[key] = value
+    ppo = merged["ppo"]
+    for name in PPO_FLAGS:
+        if getattr(args, name) is not None:
+            ppo[name] = getattr(args, name)
+    if args.total_steps is not None:
+        ppo["total_steps"] = args.total_steps
+    if args.norm_adv is not None:
+        ppo["norm_adv"] = args.norm_adv
+    if args.bf16_rollout is not None:
+        ppo["bf16_rollout"] = args.bf16_rollout
+    if args.bin_size is not None:
+        merged["env"]["bin_size"] = list(args.bin_size)
+    if args.normalization is not None:
+        merged["env"]["normalization"] = args.normalization
+    if args.transformer is not None:
+        merged["network"]["transformer"] = args.transformer
+    if args.seed is not None:
+        merged["seed"] = args.seed
+    try:
+        config = TrainConfig.from_dict(merged)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"invalid training config: {exc}") from None
+    p = config.ppo
+    if min(p.num_envs, p.num_steps, p.minibatch_size, p.update_epochs, p.total_steps) <= 0:
+        raise InputError("num_envs, num_steps, minibatch_size, update_epochs and total_steps must be positive")
+    return config
+
+
+def run(args: argparse.Namespace) -> int:
+    from cell.cli import print_json
+    from policy.training import RunOptions, TrainingRun, set_threads
+
+    if args.device == "cuda":
+        import torch
+
+        if not torch.cuda.is_available():
+            raise InputError("--device cuda: no CUDA device available")
+    set_threads(args.threads)
+    config = build_config(args)
+    options = RunOptions(
+        out_dir=args.out,
+        device=args.device,
+        eval_every=args.eval_every,
+        eval_instances=args.eval_instances,
+        checkpoint_every=max(1, args.checkpoint_every),
+        progress=not args.no_progress,
+    )
+    if args.eval_dataset is not None:
+        options = replace(options, eval_dataset=args.eval_dataset)
+    summary = TrainingRun(config, options, resume=True if args.resume else None).run()
+    if args.json:
+        print_json(summary)
+    else:
+        print(f"trained to {summary['env_steps']} env steps in {summary['out']}; best eval Uti {summary['best_eval_uti']}")
+    return 0

@@ -1,0 +1,207 @@
+"""GOPT checkpoints in formats that load without executing code.
+
+- Policy checkpoint: `NAME.safetensors` (network weights) + `NAME.json` beside it
+  (network and environment config, env steps, evaluation). What `--policy gopt` loads.
+- Training state: one `state.safetensors` holding weights, Adam moments, the torch RNG,
+  the environment's arrays and current observation, with everything else (config,
+  counters, numpy RNG states, optimizer hyperparameters) as JSON in the safetensors
+  metadata; one file, so one atomic rename makes it consistent.
+
+Every problem reading a checkpoint (missing, truncated, not safetensors, wrong
+shapes, wrong format) is a `policy.errors.InputError`.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from safetensors import SafetensorError, safe_open
+from safetensors.torch import load_file, save_file
+
+from policy.errors import InputError
+from policy.network import GOPTNetwork, NetworkConfig
+
+POLICY_FORMAT = "gopt-cell/gopt-policy/1"
+STATE_FORMAT = "gopt-cell/train-state/1"
+
+
+# ----------------------------------------------------------------------------- atomic writes
+
+
+def atomic_write(path: Path, write) -> None:
+    """`write(tmp_path)` then rename onto `path`: readers never see a partial file."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    atomic_write(path, lambda tmp: Path(tmp).write_text(text))
+
+
+# ----------------------------------------------------------------------------- reading
+
+
+def _read_tensors(path: Path) -> dict[str, torch.Tensor]:
+    if not path.is_file():
+        raise InputError(f"checkpoint not found: {path}")
+    try:
+        return load_file(str(path))
+    except (SafetensorError, OSError, ValueError, RuntimeError) as exc:
+        raise InputError(f"cannot read checkpoint {path}: {str(exc).splitlines()[0]}") from None
+
+
+def _read_metadata(path: Path) -> dict[str, str]:
+    try:
+        with safe_open(str(path), framework="pt") as f:
+            return f.metadata() or {}
+    except (SafetensorError, OSError, ValueError, RuntimeError) as exc:
+        raise InputError(f"cannot read checkpoint {path}: {str(exc).splitlines()[0]}") from None
+
+
+def _read_json(path: Path) -> dict:
+    if not path.is_file():
+        raise InputError(f"checkpoint config not found: {path}")
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InputError(f"cannot read checkpoint config {path}: {exc}") from None
+    if not isinstance(data, dict):
+        raise InputError(f"checkpoint config {path} is not a JSON object")
+    return data
+
+
+def build_network(network: Any, source: Path) -> GOPTNetwork:
+    """A network from a config dict; InputError if the dict is not a valid config."""
+    try:
+        return GOPTNetwork(NetworkConfig(**network))
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"checkpoint {source}: invalid network config: {exc}") from None
+
+
+def load_weights(net: GOPTNetwork, tensors: dict[str, torch.Tensor], source: Path) -> None:
+    """Copy `tensors` into `net`; InputError unless names and shapes match exactly."""
+    expected = net.state_dict()
+    missing = sorted(set(expected) - set(tensors))
+    unexpected = sorted(set(tensors) - set(expected))
+    if missing or unexpected:
+        raise InputError(
+            f"checkpoint {source} does not match the network: "
+            f"{len(missing)} missing, {len(unexpected)} unexpected tensors"
+            + (f" (e.g. {(missing or unexpected)[0]})" if missing or unexpected else "")
+        )
+    for name, t in tensors.items():
+        if t.shape != expected[name].shape:
+            raise InputError(
+                f"checkpoint {source}: {name} has shape {tuple(t.shape)}, network expects {tuple(expected[name].shape)}"
+            )
+    net.load_state_dict(tensors)
+
+
+# ----------------------------------------------------------------------------- policy checkpoint
+
+
+def save_policy(path: Path, net: GOPTNetwork, info: dict) -> None:
+    """Write `path` (.safetensors) and its .json: `info` plus the network config."""
+    path = Path(path)
+    meta = {"format": POLICY_FORMAT, "network": net.config.to_dict(), **info}
+    tensors = {k: v.detach().cpu().contiguous() for k, v in net.state_dict().items()}
+    atomic_write(path, lambda tmp: save_file(tensors, tmp, metadata={"format": POLICY_FORMAT}))
+    atomic_write_text(path.with_suffix(".json"), json.dumps(meta, indent=2, sort_keys=True) + "\n")
+
+
+def load_policy_checkpoint(path: str | Path) -> tuple[GOPTNetwork, dict]:
+    """The network (eval mode) and the JSON record of a policy checkpoint."""
+    path = Path(path)
+    if path.suffix != ".safetensors":
+        raise InputError(f"checkpoint must be a .safetensors file, got {path}")
+    tensors = _read_tensors(path)
+    meta = _read_json(path.with_suffix(".json"))
+    if meta.get("format") != POLICY_FORMAT:
+        raise InputError(f"checkpoint config {path.with_suffix('.json')} has format {meta.get('format')!r}, expected {POLICY_FORMAT!r}")
+    net = build_network(meta.get("network"), path)
+    load_weights(net, tensors, path)
+    return net.eval(), meta
+
+
+# ----------------------------------------------------------------------------- training state
+
+
+def _env_arrays(env) -> dict[str, np.ndarray]:
+    """The environment's state arrays (everything an exact continuation needs)."""
+    return {k: v for k, v in vars(env).items() if isinstance(v, np.ndarray)}
+
+
+def save_train_state(path: Path, trainer, extra: dict) -> None:
+    """Everything `PPOTrainer` needs to continue bit-exactly, in one safetensors file."""
+    tensors: dict[str, torch.Tensor] = {f"net.{k}": v.detach().cpu().contiguous() for k, v in trainer.net.state_dict().items()}
+    opt = trainer.optimizer.state_dict()
+    for idx, st in opt["state"].items():
+        for key, value in st.items():
+            tensors[f"optim.{idx}.{key}"] = torch.as_tensor(value).detach().cpu().contiguous()
+    tensors["rng.torch"] = trainer.torch_rng.get_state().cpu()
+    for k, v in _env_arrays(trainer.env).items():
+        tensors[f"env.{k}"] = torch.from_numpy(np.ascontiguousarray(v))
+    for k, v in trainer.obs.items():
+        tensors[f"obs.{k}"] = torch.from_numpy(np.ascontiguousarray(v))
+    state = {
+        "format": STATE_FORMAT,
+        "config": trainer.config.to_dict(),
+        "global_step": trainer.global_step,
+        "updates": trainer.updates,
+        "param_groups": opt["param_groups"],
+        "np_rng": trainer.np_rng.bit_generator.state,
+        "env_rng": trainer.env._rng.bit_generator.state,
+        **extra,
+    }
+    atomic_write(Path(path), lambda tmp: save_file(tensors, tmp, metadata={"state": json.dumps(state)}))
+
+
+def read_train_state(path: str | Path) -> tuple[dict, dict[str, torch.Tensor]]:
+    """(JSON state, tensors) of a training-state file; InputError if it is not one."""
+    path = Path(path)
+    tensors = _read_tensors(path)
+    raw = _read_metadata(path).get("state")
+    try:
+        state = json.loads(raw) if raw is not None else None
+    except json.JSONDecodeError:
+        state = None
+    if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:
+        raise InputError(f"{path} is not a gopt-cell training state ({STATE_FORMAT})")
+    return state, tensors
+
+
+def restore_train_state(trainer, state: dict, tensors: dict[str, torch.Tensor], source: Path) -> None:
+    """Load a state written by `save_train_state` into a trainer built with the same config."""
+    load_weights(trainer.net, {k[4:]: v for k, v in tensors.items() if k.startswith("net.")}, source)
+    opt_state: dict[int, dict[str, torch.Tensor]] = {}
+    for name, value in tensors.items():
+        if name.startswith("optim."):
+            _, idx, key = name.split(".", 2)
+            opt_state.setdefault(int(idx), {})[key] = value
+    try:
+        trainer.optimizer.load_state_dict({"state": opt_state, "param_groups": state["param_groups"]})
+        trainer.torch_rng.set_state(tensors["rng.torch"])
+        for k, arr in _env_arrays(trainer.env).items():
+            np.copyto(arr, tensors[f"env.{k}"].numpy())
+        trainer.obs = {k[4:]: v.numpy().copy() for k, v in tensors.items() if k.startswith("obs.")}
+        trainer.np_rng.bit_generator.state = state["np_rng"]
+        trainer.env._rng.bit_generator.state = state["env_rng"]
+        trainer.global_step = int(state["global_step"])
+        trainer.updates = int(state["updates"])
+    except (KeyError, ValueError, RuntimeError, TypeError) as exc:
+        raise InputError(f"training state {source} does not match this run: {exc}") from None
+

@@ -1,0 +1,61 @@
+"""The trained GOPT network as a `Policy`: one state in, the argmax feasible action out.
+
+Inputs are re-normalized from the observation's raw EMS boxes and item size with the
+normalization the checkpoint was trained with, so any bin works. The batch holds
+one state padded only to its own EMS count, and the forward pass runs on one thread:
+for a batch of one, a second thread only adds synchronization (measured on the shared
+2-core machine: 2.1 ms CPU on one thread, 19 ms median wall with two under load).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from policy.checkpoint import load_policy_checkpoint
+from policy.errors import InputError
+from policy.network import GOPTNetwork
+from policy.observation import NORMALIZATIONS, Observation, item_rows, normalization_scales
+
+DEFAULT_CHECKPOINT = Path(__file__).parent / "checkpoints" / "gopt_rs10.safetensors"
+
+
+class GOPTPolicy:
+    name = "gopt"
+
+    def __init__(self, net: GOPTNetwork, normalization: str = "per_axis"):
+        if normalization not in NORMALIZATIONS:
+            raise InputError(f"checkpoint normalization {normalization!r} is not one of {NORMALIZATIONS}")
+        self.net = net.eval()
+        self.normalization = normalization
+
+    def logits(self, obs: Observation) -> torch.Tensor:
+        """(2, n) masked logits over the observation's n valid EMSs."""
+        n = max(int(obs.n_ems), 1)
+        ems_scale, item_scale = normalization_scales(obs.bin_size, self.normalization)
+        ems = torch.from_numpy(np.multiply(obs.ems_raw[:n], ems_scale, dtype=np.float32))[None]
+        item = torch.from_numpy(np.multiply(item_rows(obs.item_dims), item_scale, dtype=np.float32))[None]
+        ems_mask = torch.from_numpy(np.ascontiguousarray(obs.ems_mask[:n]))[None]
+        action_mask = torch.from_numpy(np.ascontiguousarray(obs.action_mask[:, :n]))[None]
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)
+        try:
+            with torch.inference_mode():
+                logits, _ = self.net(ems, ems_mask, item, action_mask)
+        finally:
+            torch.set_num_threads(threads)
+        return logits[0]
+
+    def select(self, obs: Observation) -> int:
+        logits = self.logits(obs)
+        n = logits.shape[1]
+        local = int(logits.flatten().argmax())
+        return (local // n) * obs.action_mask.shape[1] + local % n
+
+
+def load_policy(checkpoint: str | Path | None = None) -> GOPTPolicy:
+    """The policy in `checkpoint` (default: the shipped Bin-10 checkpoint)."""
+    net, meta = load_policy_checkpoint(DEFAULT_CHECKPOINT if checkpoint is None else checkpoint)
+    return GOPTPolicy(net, (meta.get("env") or {}).get("normalization", "per_axis"))

@@ -1,0 +1,191 @@
+"""Checkpoints: bit-exact save/load and resume, the policy adapter, and bad files -> InputError / exit 2."""
+
+import json
+import shutil
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+from cell.cli import main
+from policy.checkpoint import load_policy_checkpoint, read_train_state, restore_train_state, save_policy, save_train_state
+from policy.errors import InputError
+from policy.gopt_agent import GOPTPolicy, load_policy
+from policy.network import GOPTNetwork, NetworkConfig
+from policy.observation import build_observation
+from policy.ppo import PPOTrainer, batch_to_device
+from policy.training import RunOptions, TrainingRun
+from test_ppo import one_thread, tiny_config  # noqa: F401 (one_thread: autouse fixture)
+
+
+def weights_equal(a: torch.nn.Module, b: torch.nn.Module) -> bool:
+    sa, sb = a.state_dict(), b.state_dict()
+    return sa.keys() == sb.keys() and all(torch.equal(sa[k], sb[k]) for k in sa)
+
+
+@pytest.fixture
+def policy_file(tmp_path):
+    torch.manual_seed(0)
+    net = GOPTNetwork()
+    path = tmp_path / "p.safetensors"
+    save_policy(path, net, {"env_steps": 123, "env": {"normalization": "per_axis"}})
+    return net, path
+
+
+def test_policy_checkpoint_round_trips_bit_exactly(policy_file):
+    net, path = policy_file
+    loaded, meta = load_policy_checkpoint(path)
+    assert weights_equal(net, loaded)
+    assert meta["env_steps"] == 123 and meta["network"]["embed_dim"] == 128
+    assert not any(p.name.endswith(".tmp") for p in path.parent.iterdir())
+
+
+def test_resume_continues_bit_exactly(tmp_path):
+    """k updates, save, m more in a fresh trainer == k + m updates in one go."""
+    config = tiny_config(seed=3, num_envs=8, num_steps=4, minibatch_size=16)
+    straight = PPOTrainer(config)
+    for _ in range(3):
+        straight.iterate()
+    save_train_state(tmp_path / "s.safetensors", straight, {})
+    for _ in range(2):
+        straight.iterate()
+    resumed = PPOTrainer(config)
+    state, tensors = read_train_state(tmp_path / "s.safetensors")
+    restore_train_state(resumed, state, tensors, tmp_path / "s.safetensors")
+    assert resumed.global_step == 3 * 32
+    for _ in range(2):
+        resumed.iterate()
+    assert weights_equal(straight.net, resumed.net)
+    assert resumed.global_step == straight.global_step
+    for k in straight.obs:
+        assert np.array_equal(straight.obs[k], resumed.obs[k])
+
+
+def test_training_run_resumes_after_stop(tmp_path):
+    """The CLI-level run: 2 checkpointed segments give the same weights as one run."""
+    def options(out):
+        return RunOptions(out_dir=out, eval_every=0, checkpoint_every=128, log_every=64, progress=False)
+
+    config = tiny_config(seed=4, num_envs=8, num_steps=4, minibatch_size=16)
+    one = TrainingRun(replace(config, ppo=replace(config.ppo, total_steps=256)), options(tmp_path / "one"))
+    one.run()
+    TrainingRun(replace(config, ppo=replace(config.ppo, total_steps=128)), options(tmp_path / "two")).run()
+    again = TrainingRun(one.config, options(tmp_path / "two"), resume=True)
+    assert again.trainer.global_step == 128
+    again.run()
+    assert weights_equal(one.trainer.net, again.trainer.net)
+    rows = (tmp_path / "two" / "train.csv").read_text().splitlines()
+    assert len(rows) == 1 + 256 // 64  # header + one row per log interval, none duplicated
+    assert (tmp_path / "two" / "curve.png").stat().st_size > 0
+
+
+def test_adapter_picks_the_argmax_feasible_action(policy_file):
+    net, path = policy_file
+    policy = load_policy(path)
+    hm = np.zeros((10, 10), np.int32)
+    hm[:4, :6] = 3
+    hm[6:, 2:] = 5
+    obs = build_observation(hm, (10, 10, 10), (3, 2, 2))
+    action = policy.select(obs)
+    n_total = obs.action_mask.shape[1]
+    assert obs.action_mask[action // n_total, action % n_total]
+    batch = {k: v[None] for k, v in {"ems": obs.ems, "ems_mask": obs.ems_mask, "item": obs.item,
+                                     "action_mask": obs.action_mask}.items()}
+    batch["n_ems"] = np.array([obs.n_ems])
+    with torch.inference_mode():
+        logits, _ = net.eval()(**batch_to_device(batch, torch.device("cpu")))
+    n = logits.shape[2]
+    local = int(logits.flatten().argmax())
+    assert action == (local // n) * n_total + local % n
+
+
+def test_adapter_rejects_unknown_normalization():
+    with pytest.raises(InputError):
+        GOPTPolicy(GOPTNetwork(), "log")
+
+
+def bad_checkpoints(tmp_path, policy_file):
+    net, path = policy_file
+    cases = {}
+    cases["missing"] = tmp_path / "nope.safetensors"
+    truncated = tmp_path / "truncated.safetensors"
+    truncated.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    shutil.copy(path.with_suffix(".json"), truncated.with_suffix(".json"))
+    cases["truncated"] = truncated
+    garbage = tmp_path / "garbage.safetensors"
+    garbage.write_bytes(b"\x00" * 64)
+    shutil.copy(path.with_suffix(".json"), garbage.with_suffix(".json"))
+    cases["garbage"] = garbage
+    shapes = tmp_path / "shapes.safetensors"
+    save_policy(shapes, GOPTNetwork(NetworkConfig(embed_dim=64)), {})
+    meta = json.loads(shapes.with_suffix(".json").read_text())
+    meta["network"]["embed_dim"] = 128  # config says 128, weights are 64 wide
+    shapes.with_suffix(".json").write_text(json.dumps(meta))
+    cases["wrong shapes"] = shapes
+    fmt = tmp_path / "format.safetensors"
+    shutil.copy(path, fmt)
+    fmt.with_suffix(".json").write_text(json.dumps({"format": "something else"}))
+    cases["wrong format"] = fmt
+    pickle = tmp_path / "model.pt"
+    torch.save(net.state_dict(), pickle)
+    cases["pickle"] = pickle
+    return cases
+
+
+def test_bad_policy_checkpoints_raise_input_error(tmp_path, policy_file):
+    for name, path in bad_checkpoints(tmp_path, policy_file).items():
+        with pytest.raises(InputError):
+            load_policy(path)
+
+
+def test_bad_training_state_exits_2_with_one_line(tmp_path, policy_file, capsys):
+    _, path = policy_file
+    for name, content in {"truncated": path.read_bytes()[:1000], "policy file": path.read_bytes()}.items():
+        out = tmp_path / name.replace(" ", "_")
+        out.mkdir()
+        (out / "state.safetensors").write_bytes(content)
+        rc = main(["train", "--out", str(out), "--total-steps", "64", "--no-progress"])
+        err = capsys.readouterr().err
+        assert rc == 2, name
+        assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+
+
+def test_resume_flag_without_a_run_exits_2(tmp_path, capsys):
+    assert main(["train", "--out", str(tmp_path / "empty"), "--resume", "--no-progress"]) == 2
+    assert "no training state" in capsys.readouterr().err
+
+
+def test_bad_policy_checkpoints_exit_2_with_one_line_via_eval(tmp_path, policy_file, capsys):
+    for name, path in bad_checkpoints(tmp_path, policy_file).items():
+        rc = main(["eval", "--policy", "gopt", "--checkpoint", str(path), "--instances", "1"])
+        err = capsys.readouterr().err
+        assert rc == 2, name
+        assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, (name, err)
+
+
+def test_train_cli_with_config_file_writes_run_and_best(tmp_path, capsys):
+    config = tmp_path / "tiny.toml"
+    config.write_text(
+        "seed = 5\n[ppo]\nnum_envs = 8\nnum_steps = 4\nminibatch_size = 16\n"
+        "[env]\nbin_size = [5, 5, 5]\n[network]\nembed_dim = 32\nn_blocks = 1\n"
+    )
+    out = tmp_path / "run"
+    rc = main(["train", "--config", str(config), "--out", str(out), "--total-steps", "64", "--eval-every", "32",
+               "--eval-instances", "4", "--checkpoint-every", "32", "--learning-rate", "1e-3", "--no-progress", "--json"])
+    assert rc == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["env_steps"] == 64
+    best = json.loads((out / "best.json").read_text())
+    assert best["config"]["ppo"]["learning_rate"] == 1e-3 and best["config"]["env"]["bin_size"] == [5, 5, 5]
+    assert 0 < best["eval"]["uti"] <= 1 and best["eval"]["instances"] == 4
+    net, _ = load_policy_checkpoint(out / "best.safetensors")
+    assert net.config.embed_dim == 32
+
+
+def test_train_cli_rejects_bad_config(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[ppo]\nnot_a_field = 1\n")
+    assert main(["train", "--config", str(bad), "--out", str(tmp_path / "r"), "--no-progress"]) == 2
+    assert "not_a_field" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()

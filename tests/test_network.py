@@ -1,0 +1,112 @@
+"""GOPT network: masking, padding invariance, permutation equivariance, size, ablations."""
+
+import pytest
+import torch
+
+from policy.network import GOPTNetwork, NetworkConfig, count_parameters, masked_entropy, masked_log_softmax
+
+
+def synthetic_batch(b: int = 6, n: int = 12, seed: int = 0):
+    """Front-packed EMS lists of different lengths with random feasible subsets."""
+    g = torch.Generator().manual_seed(seed)
+    counts = torch.randint(1, n + 1, (b,), generator=g)
+    counts[0] = n  # one full row, so the batch really is padded to n
+    ems_mask = torch.arange(n)[None, :] < counts[:, None]
+    ems = torch.rand(b, n, 6, generator=g) * ems_mask[..., None]
+    item = torch.rand(b, 2, 3, generator=g)
+    action_mask = ems_mask[:, None, :] & (torch.rand(b, 2, n, generator=g) < 0.6)
+    action_mask[:, 0, 0] = True
+    return ems, ems_mask, item, action_mask
+
+
+@pytest.fixture(scope="module")
+def net():
+    torch.manual_seed(0)
+    return GOPTNetwork().eval()
+
+
+def test_parameter_count_matches_paper_scale(net):
+    assert 1_300_000 <= count_parameters(net) <= 1_700_000
+
+
+def test_masked_actions_get_exactly_zero_probability(net):
+    ems, ems_mask, item, action_mask = synthetic_batch()
+    logits, value = net(ems, ems_mask, item, action_mask)
+    probs = masked_log_softmax(logits).exp().view_as(action_mask)
+    assert torch.all(probs[~action_mask] == 0.0)
+    assert torch.all(probs[action_mask] > 0.0)
+    torch.testing.assert_close(probs.flatten(1).sum(1), torch.ones(len(probs)))
+    assert torch.isfinite(value).all()
+
+
+def test_padded_slots_change_no_output(net):
+    ems, ems_mask, item, action_mask = synthetic_batch(seed=1)
+    logits, value = net(ems, ems_mask, item, action_mask)
+    garbage = ems.clone()
+    garbage[~ems_mask] = torch.randn(int((~ems_mask).sum()), 6) * 100.0
+    logits2, value2 = net(garbage, ems_mask, item, action_mask)
+    assert torch.equal(logits, logits2)
+    assert torch.equal(value, value2)
+
+
+def test_extra_padding_changes_no_output(net):
+    """Batches are padded only to their longest EMS list; more padding must not matter."""
+    ems, ems_mask, item, action_mask = synthetic_batch(seed=2)
+    logits, value = net(ems, ems_mask, item, action_mask)
+    pad = 7
+    logits2, value2 = net(
+        torch.cat([ems, torch.rand(len(ems), pad, 6)], 1),
+        torch.cat([ems_mask, torch.zeros(len(ems), pad, dtype=torch.bool)], 1),
+        item,
+        torch.cat([action_mask, torch.zeros(len(ems), 2, pad, dtype=torch.bool)], 2),
+    )
+    torch.testing.assert_close(logits2[:, :, : ems.shape[1]], logits, rtol=1e-5, atol=1e-5)
+    assert torch.all(logits2[:, :, ems.shape[1] :] == float("-inf"))
+    torch.testing.assert_close(value2, value, rtol=1e-5, atol=1e-5)
+
+
+def test_permuting_valid_ems_permutes_their_logits(net):
+    ems, ems_mask, item, action_mask = synthetic_batch(b=1, n=10, seed=3)
+    logits, value = net(ems, ems_mask, item, action_mask)
+    perm = torch.tensor([3, 7, 0, 9, 1, 5, 2, 8, 6, 4])
+    logits_p, value_p = net(ems[:, perm], ems_mask[:, perm], item, action_mask[:, :, perm])
+    torch.testing.assert_close(logits_p, logits[:, :, perm], rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(value_p, value, rtol=1e-5, atol=1e-5)
+
+
+def test_logits_depend_on_the_item(net):
+    """The actor must read the item: a different item re-ranks the same EMSs."""
+    ems, ems_mask, item, _ = synthetic_batch(b=1, n=10, seed=4)
+    full = ems_mask[:, None, :].expand(1, 2, 10)
+    a, _ = net(ems, ems_mask, item, full)
+    b, _ = net(ems, ems_mask, torch.rand(1, 2, 3), full)
+    assert not torch.allclose(a, b)
+
+
+def test_entropy_gradient_is_finite_with_masked_actions(net):
+    ems, ems_mask, item, action_mask = synthetic_batch(seed=5)
+    logits, value = GOPTNetwork()(ems, ems_mask, item, action_mask)
+    log_probs = masked_log_softmax(logits)
+    entropy = masked_entropy(log_probs)
+    assert torch.all(entropy >= 0)
+    (entropy.mean() + value.mean()).backward()
+    # the hand-worked case: uniform over k valid actions has entropy log k
+    uniform = torch.full((1, 2, 3), 0.0).masked_fill(torch.tensor([[[True, False, False], [True, True, False]]]), 1.0)
+    lp = masked_log_softmax(torch.zeros(1, 2, 3).masked_fill(uniform == 0, float("-inf")))
+    torch.testing.assert_close(masked_entropy(lp), torch.tensor([torch.log(torch.tensor(3.0))]))
+
+
+@pytest.mark.parametrize("transformer", ["none", "mlp"])
+def test_ablations_build_and_mask(transformer):
+    torch.manual_seed(0)
+    ablation = GOPTNetwork(NetworkConfig(transformer=transformer))
+    ems, ems_mask, item, action_mask = synthetic_batch(seed=6)
+    logits, value = ablation(ems, ems_mask, item, action_mask)
+    probs = masked_log_softmax(logits).exp().view_as(action_mask)
+    assert torch.all(probs[~action_mask] == 0.0)
+    assert count_parameters(ablation) < count_parameters(GOPTNetwork())
+
+
+def test_unknown_transformer_is_rejected():
+    with pytest.raises(ValueError):
+        GOPTNetwork(NetworkConfig(transformer="gru"))

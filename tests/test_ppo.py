@@ -1,0 +1,113 @@
+"""PPO: GAE by hand, minibatch partition, action indexing, and a learning run that must beat random."""
+
+import numpy as np
+import pytest
+import torch
+
+from policy.benchmark import random_feasible_actions
+from policy.env import BatchedPackingEnv
+from policy.network import NetworkConfig
+from policy.ppo import EnvConfig, PPOConfig, PPOTrainer, TrainConfig, env_to_local, gae, greedy_evaluate, local_to_env
+
+TINY_TYPES = ((2, 3, 1), (3, 2, 2), (1, 2, 3), (2, 2, 2), (3, 3, 1), (1, 4, 2))
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    """Small networks train fastest on one thread; two contend with the machine's other jobs."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+def tiny_config(seed: int = 1, **ppo) -> TrainConfig:
+    settings = dict(num_envs=32, num_steps=8, minibatch_size=64, update_epochs=2, learning_rate=1e-3,
+                    anneal_lr=False, norm_adv=True, ent_coef=0.01, total_steps=10**9)
+    settings.update(ppo)
+    return TrainConfig(
+        ppo=PPOConfig(**settings),
+        env=EnvConfig(bin_size=(5, 5, 5), item_types=TINY_TYPES),
+        network=NetworkConfig(embed_dim=32, n_blocks=1),
+        seed=seed,
+    )
+
+
+def test_gae_matches_hand_computation():
+    # one env, 3 steps, episode ends after step 1 (index 1); gamma 0.5, lambda 0.5
+    r = torch.tensor([[1.0], [2.0], [3.0]])
+    v = torch.tensor([[0.5], [1.0], [1.5]])
+    d = torch.tensor([[0.0], [1.0], [0.0]])
+    nv = torch.tensor([2.0])
+    adv, ret = gae(r, v, d, nv, gamma=0.5, lam=0.5)
+    d2 = 3.0 + 0.5 * 2.0 - 1.5  # 2.5
+    d1 = 2.0 - 1.0  # terminal: 1.0
+    d0 = 1.0 + 0.5 * 1.0 - 0.5  # 1.0
+    expected = torch.tensor([[d0 + 0.25 * d1], [d1], [d2]])
+    torch.testing.assert_close(adv, expected)
+    torch.testing.assert_close(ret, expected + v)
+
+
+def test_gamma_one_lambda_one_gives_monte_carlo_returns():
+    r = torch.rand(6, 3)
+    v = torch.rand(6, 3)
+    d = torch.zeros(6, 3)
+    d[5] = 1.0
+    _, ret = gae(r, v, d, torch.rand(3), gamma=1.0, lam=1.0)
+    torch.testing.assert_close(ret[0], r.sum(0))
+
+
+def test_action_index_round_trip():
+    a = torch.arange(0, 2 * 80)
+    a = a[(a % 80) < 13]  # only EMSs inside the padded length
+    local = env_to_local(a, 80, 13)
+    assert local.max() < 26
+    assert torch.equal(local_to_env(local, 13, 80), a)
+
+
+@pytest.mark.parametrize("bucket", [True, False])
+def test_minibatches_cover_every_sample_once(bucket):
+    trainer = PPOTrainer(tiny_config(bucket_minibatches=bucket))
+    n_ems = np.random.default_rng(0).integers(1, 30, size=256)
+    batches = trainer.minibatches(n_ems)
+    assert sorted(np.concatenate(batches).tolist()) == list(range(256))
+    assert all(len(b) == 64 for b in batches)
+    if bucket:  # bucketed: the minibatches hold disjoint EMS-count ranges
+        spans = sorted((n_ems[b].min(), n_ems[b].max()) for b in batches)
+        assert all(hi <= lo_next for (_, hi), (lo_next, _) in zip(spans, spans[1:]))
+
+
+def test_rollout_actions_are_feasible_and_logged():
+    trainer = PPOTrainer(tiny_config())
+    trainer.collect()
+    mask = trainer.buf["action_mask"].flatten(2)  # (T, B, 2N)
+    chosen = mask.gather(2, trainer.actions[..., None]).squeeze(-1)
+    assert chosen.all()
+    assert torch.all(trainer.logprobs <= 0)
+    assert trainer.global_step == 32 * 8
+
+
+def random_utilization(sequences: np.ndarray) -> float:
+    env = BatchedPackingEnv(len(sequences), bin_size=(5, 5, 5), sequences=sequences)
+    obs, util, rng = env.reset(), np.full(len(sequences), np.nan), np.random.default_rng(0)
+    while np.isnan(util).any():
+        obs, _, done, info = env.step(random_feasible_actions(obs["action_mask"], rng))
+        first = done & np.isnan(util)
+        util[first] = info["episode_utilization"][first]
+    return float(util.mean())
+
+
+def test_short_ppo_run_beats_random_policy():
+    """60 updates (15k steps) on a 5x5x5 bin; greedy Uti must clear random by 5 points.
+
+    Measured: random 0.58, trained 0.66-0.69 over seeds 1-3; with the reward negated
+    (a sign bug) the same run ends at 0.54.
+    """
+    rng = np.random.default_rng(123)
+    sequences = np.array(TINY_TYPES, np.int32)[rng.integers(0, len(TINY_TYPES), size=(64, 60))]
+    trainer = PPOTrainer(tiny_config(seed=1))
+    for _ in range(60):
+        trainer.iterate()
+    trained = greedy_evaluate(trainer.net, sequences, trainer.config.env)["uti"]
+    baseline = random_utilization(sequences)
+    assert trained > baseline + 0.05, (trained, baseline)
