@@ -5,6 +5,10 @@ the box's top face, z pointing out of the cup into the box, so the box fills
 0 <= z <= height and its bottom face, the one the camera sees, lies at z = height.
 The TCP pose comes from the robot's kinematics, the camera pose from calibration.
 
+- tilt: a box hanging askew on the cup (sealed on a slope, slipped) has its bottom face
+  tilted to the cup plane and no single height; a robust plane fit of the seen points
+  tells, and such a box is reported (ok False, "tilted") for the cell to re-grasp
+  rather than measured wrong;
 - height: the bottom face's distance from the cup plane (median over its pixels);
 - length, width, yaw, offset: a minimum-area rectangle (cv2.minAreaRect) around the
   bottom face's silhouette, the contour pixels cast onto the face plane. The hull of
@@ -29,6 +33,8 @@ class MeasureConfig:
     max_box_m: float = 0.4  # and at most this far (beyond is the camera's housing or floor)
     face_band_m: float = 0.002  # bottom-face pixels lie within this of the face plane
     min_face_px: int = 100
+    max_tilt_deg: float = 3.0  # bottom face tilted more than this to the cup plane: not measured
+    normal_px: int = 6  # half-width of the pixel differences the tilt's normals come from (noise)
 
 
 @dataclass(frozen=True)
@@ -52,6 +58,39 @@ def wrap_half_turn(angle: float) -> float:
     """Angle of an undirected axis, in (-pi/2, pi/2]."""
     a = (angle + np.pi / 2) % np.pi - np.pi / 2
     return float(np.pi / 2 if np.isclose(a, -np.pi / 2) else a)
+
+
+def face_tilt_deg(pts: np.ndarray, k: int, max_turn_deg: float = 15.0, band_m: float = 0.002) -> float:
+    """Angle (deg) between the cup axis and the bottom face's normal, from the organised
+    points (H, W, 3) of the box (NaN elsewhere). Normals come from `k`-pixel differences;
+    the face is the largest connected patch of pixels whose normal lies within
+    `max_turn_deg` of the median normal (the face fills most of the view; the sides, seen
+    at grazing angles, drop out, and so do stray bits of the tool beside a small box),
+    and its plane is fitted to those points within `band_m` (or 3 robust sigmas) of it."""
+    du = pts[k:-k, 2 * k:] - pts[k:-k, : -2 * k]
+    dv = pts[2 * k:, k:-k] - pts[: -2 * k, k:-k]
+    n = np.cross(du, dv)
+    q = pts[k:-k, k:-k]
+    seen = np.all(np.isfinite(n), axis=-1) & np.all(np.isfinite(q), axis=-1)
+    if seen.sum() < 3:
+        return 0.0
+    n[seen] /= np.linalg.norm(n[seen], axis=-1, keepdims=True) * np.where(n[seen][:, 2:3] < 0, -1.0, 1.0)
+    mid = np.median(n[seen], axis=0)
+    near = np.zeros(seen.shape, dtype=np.uint8)
+    near[seen] = n[seen] @ (mid / np.linalg.norm(mid)) > np.cos(np.radians(max_turn_deg))
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(near, connectivity=8)
+    if count < 2:
+        return 0.0
+    q = q[labels == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))]
+    if len(q) < 3:
+        return 0.0
+    A = np.column_stack([q[:, 0], q[:, 1], np.ones(len(q))])
+    keep = np.ones(len(q), dtype=bool)
+    for _ in range(3):  # points just past an edge have blended normals: refit without them
+        coef, *_ = np.linalg.lstsq(A[keep], q[keep, 2], rcond=None)
+        res = np.abs(q[:, 2] - A @ coef)
+        keep = res < max(3.0 * 1.4826 * float(np.median(res[keep])), band_m)
+    return float(np.degrees(np.arctan(np.hypot(coef[0], coef[1]))))
 
 
 def measure_box(frame: DepthFrame, tcp: Pose, cfg: MeasureConfig = MeasureConfig()) -> BoxMeasurement:
@@ -78,6 +117,11 @@ def measure_box(frame: DepthFrame, tcp: Pose, cfg: MeasureConfig = MeasureConfig
         return BoxMeasurement(False, "the box reaches the image border; the station camera does not see all of it")
     roi = (slice(y0, y0 + h), slice(x0, x0 + w))
     comp = labels[roi] == k
+    dc = np.where(comp, d[roi], np.nan)
+    tilt = face_tilt_deg(to_tcp.apply(np.stack([u[None, x0:x0 + w] * dc, v[y0:y0 + h, None] * dc, dc], axis=-1)),
+                         cfg.normal_px)
+    if tilt > cfg.max_tilt_deg:
+        return BoxMeasurement(False, f"the box hangs tilted {tilt:.0f} deg on the cup; re-grasp it")
     zc = z[roi][comp]
     top = np.percentile(zc, 99.0)
     height = float(np.median(zc[zc > top - cfg.face_band_m]))

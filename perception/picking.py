@@ -1,14 +1,16 @@
 """Pick detection in the source bin: top faces from depth, the box to pick, where to suck.
 
-Top faces are the connected regions of non-steep points separated by depth steps
-(two touching faces at different heights split along the step) and by creases (two
-touching faces at different tilts split where the normal turns); each region gets a
-plane fit (height, tilt) and a minimum-area rectangle (cv2.minAreaRect, size and
-yaw). Regions that are not rectangular enough (two equal-height boxes touching, a
-partly covered face) are skipped rather than guessed. The highest face whose cup
-footprint fits on the face, keeps clear of the bin walls, has no higher surface over
-the cup (above the face's plane) and is reachable is chosen; the suction point is the point of the face
-(inset by the cup radius) nearest its centre that satisfies all that.
+Top faces are the connected regions of non-steep points (steep judged on normals from
+wide pixel differences, so depth noise does not let box sides through) separated by
+depth steps (two touching faces at different heights split along the step) and by
+creases (two touching faces at different tilts split where the normal turns); each
+region gets a robust plane fit (height, tilt) and a minimum-area rectangle
+(cv2.minAreaRect, size and yaw). Faces need not be whole rectangles: a partly covered
+or ragged face is pickable where the cup's whole disk fits on its points (a distance
+transform on a raster of them). The highest face within `max_tilt_deg` with such a
+point that keeps clear of the bin walls, has no higher surface over the tool head
+(above the face's plane) and is reachable is chosen; the suction point is the one
+nearest the face's centroid.
 """
 
 from __future__ import annotations
@@ -30,16 +32,17 @@ class PickConfig:
     median_px: int = 5
     steep_slope: float = 1.0  # faces steeper than 45 degrees are sides, not tops
     edge_step_m: float = 0.004  # height step between neighbouring pixels that splits faces
-    crease_deg: float = 15.0  # normal change between neighbouring pixels that splits faces
+    crease_deg: float = 15.0  # normal change over normal_px pixels that splits faces
     normal_px: int = 4  # half-width of the pixel differences the normals come from (noise)
     min_height_m: float = 0.02  # points lower than this above the bin floor are floor
     min_face_px: int = 300
-    min_rectangularity: float = 0.85  # face pixels / pixels of its fitted rectangle
-    max_tilt_deg: float = 20.0
+    max_tilt_deg: float = 35.0  # the cell approaches a tilted face square-on up to this
     cup_radius_m: float = 0.02
     wall_clearance_m: float = 0.005  # from the cup's rim to an inner wall
     head_radius_m: float = 0.035  # around the suction point nothing may stand higher ...
     head_clearance_m: float = 0.005  # ... than the face plus this (tool clearance)
+    plane_band_m: float = 0.003  # face points lie within this of the face plane (or 3 robust sigmas)
+    raster_m: float = 0.002  # cell of the raster on which the cup's disk is fitted into a face
 
 
 @dataclass(frozen=True)
@@ -52,9 +55,10 @@ class TopFace:
     width: float
     yaw: float  # rad, long side's angle from the bin's x axis, in (-pi/2, pi/2]
     tilt_deg: float
-    rectangularity: float
     pixels: int
+    spread_m: float  # robust sigma of the face points about the plane (depth noise)
     rejected: str = ""  # why it cannot be picked ("" = pickable)
+    points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)), repr=False, compare=False)  # (N, 3) on the plane
 
     def plane_z(self, xy: np.ndarray) -> np.ndarray:
         """Height of the face plane above points (..., 2) of the bin floor."""
@@ -67,6 +71,7 @@ class PickTarget:
     """Where and how to pick, in world coordinates."""
 
     position: np.ndarray  # (3,) suction point on the face
+    normal: np.ndarray  # (3,) unit normal of the face, pointing up (the cup approaches along -normal)
     approach: np.ndarray  # (3,) unit direction of the cup's motion onto the face (-normal)
     yaw: float  # rad, world yaw of the face's long side, in (-pi/2, pi/2]
     face: TopFace
@@ -95,53 +100,74 @@ def _step_edges(z: np.ndarray, step: float) -> np.ndarray:
     return edge
 
 
-def _creases(xyz: np.ndarray, k: int, max_deg: float) -> np.ndarray:
-    """Pixels where the surface normal turns by more than `max_deg` towards a neighbour:
-    the edge between two touching faces at the same height but different tilts."""
+def _normals(xyz: np.ndarray, k: int) -> np.ndarray:
+    """(3, H, W) unit surface normals pointing up, from point differences `k` pixels either
+    side (wide enough to average out depth noise); NaN near missing points."""
     h, w = xyz.shape[1:]
     n = np.full((3, h, w), np.nan, dtype=np.float32)
     du = xyz[:, k:-k, 2 * k:] - xyz[:, k:-k, : -2 * k]
     dv = xyz[:, 2 * k:, k:-k] - xyz[:, : -2 * k, k:-k]
     n[:, k:-k, k:-k] = np.cross(du, dv, axis=0)
-    n /= np.linalg.norm(n, axis=0, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        n /= np.linalg.norm(n, axis=0, keepdims=True) * np.where(n[2:3] < 0, -1.0, 1.0)
+    return n
+
+
+def _creases(n: np.ndarray, k: int, max_deg: float) -> np.ndarray:
+    """Pixels whose normal differs by more than `max_deg` from the one `k` pixels away: the
+    edge between two touching faces at the same height but different tilts (normals from
+    `k`-pixel differences turn gradually across an edge, so neighbours differ little)."""
     cos = np.cos(np.radians(max_deg))
-    crease = np.zeros((h, w), dtype=bool)
+    crease = np.zeros(n.shape[1:], dtype=bool)
     with np.errstate(invalid="ignore"):
-        c = np.abs(np.sum(n[:, :, 1:] * n[:, :, :-1], axis=0)) < cos
-        crease[:, 1:] |= c
-        crease[:, :-1] |= c
-        c = np.abs(np.sum(n[:, 1:, :] * n[:, :-1, :], axis=0)) < cos
-        crease[1:, :] |= c
-        crease[:-1, :] |= c
+        c = np.sum(n[:, :, k:] * n[:, :, :-k], axis=0) < cos
+        crease[:, k:] |= c
+        crease[:, :-k] |= c
+        c = np.sum(n[:, k:, :] * n[:, :-k, :], axis=0) < cos
+        crease[k:, :] |= c
+        crease[:-k, :] |= c
     return crease
 
 
-def _fit_face(pts: np.ndarray, region: np.ndarray) -> TopFace:
-    """Plane (least squares) and rectangle of one region's points; `region` is its image
-    mask (holes from missing pixels do not count against its rectangularity)."""
+def _plane(pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Least-squares plane z = c + a (x - cx) + b (y - cy): (centroid, (a, b))."""
     c = pts.mean(axis=0)
     A = np.column_stack([pts[:, 0] - c[0], pts[:, 1] - c[1], np.ones(len(pts))])
-    (a, b, _), *_ = np.linalg.lstsq(A, pts[:, 2] - c[2], rcond=None)
+    (a, b, dz), *_ = np.linalg.lstsq(A, pts[:, 2] - c[2], rcond=None)
+    return c + [0.0, 0.0, dz], np.array([a, b])
+
+
+def _fit_face(pts: np.ndarray, cfg: PickConfig) -> TopFace:
+    """Plane and rectangle of one region's points. The plane is refitted to the points near
+    it, so that a strip of another surface left in the region does not tilt or lift it."""
+    c, ab = _plane(pts)
+    for _ in range(2):
+        res = pts[:, 2] - c[2] - (pts[:, :2] - c[:2]) @ ab
+        mad = 1.4826 * float(np.median(np.abs(res - np.median(res))))
+        keep = np.abs(res) < max(3.0 * mad, cfg.plane_band_m)
+        if keep.sum() < 3:
+            break
+        pts = pts[keep]
+        c, ab = _plane(pts)
+    res = pts[:, 2] - c[2] - (pts[:, :2] - c[:2]) @ ab
+    a, b = ab
     normal = np.array([-a, -b, 1.0]) / np.sqrt(a * a + b * b + 1.0)
     rect = cv2.minAreaRect(pts[:, :2].astype(np.float32))
     corners = cv2.boxPoints(rect)
     e1, e2 = corners[1] - corners[0], corners[2] - corners[1]
     if np.linalg.norm(e1) < np.linalg.norm(e2):
         e1, e2 = e2, e1
-    contours, _ = cv2.findContours(region.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-    outline = max(contours, key=cv2.contourArea)
-    (_, _), (pw, ph), _ = cv2.minAreaRect(outline)
-    rectangularity = cv2.contourArea(outline) / max(pw * ph, 1.0)
     center_xy = np.array(rect[0], dtype=np.float64)
     face = TopFace(
-        center=np.array([center_xy[0], center_xy[1], c[2]]),
+        center=c,  # on the plane, then moved to the rectangle's centre
         normal=normal,
         length=float(np.linalg.norm(e1)),
         width=float(np.linalg.norm(e2)),
         yaw=wrap_half_turn(float(np.arctan2(e1[1], e1[0]))),
         tilt_deg=float(np.degrees(np.arccos(np.clip(normal[2], -1.0, 1.0)))),
-        rectangularity=float(min(rectangularity, 1.0)),
         pixels=len(pts),
+        spread_m=1.4826 * float(np.median(np.abs(res))),
+        points=pts,
     )
     return replace(face, center=np.array([center_xy[0], center_xy[1], float(face.plane_z(center_xy))]))
 
@@ -153,8 +179,11 @@ def detect_top_faces(frame: DepthFrame, grid: BinGrid, cfg: PickConfig = PickCon
     L, W, _ = grid.inner_size
     with np.errstate(invalid="ignore"):
         inside = (x > 0) & (x < L) & (y > 0) & (y < W) & (z > cfg.min_height_m)
+    normals = _normals(xyz, cfg.normal_px)
+    with np.errstate(invalid="ignore"):
+        steep |= normals[2] < 1.0 / np.sqrt(1.0 + cfg.steep_slope**2)
     candidate = inside & ~steep & ~_step_edges(z, cfg.edge_step_m)
-    mask = candidate & ~_creases(xyz, cfg.normal_px, cfg.crease_deg)
+    mask = candidate & ~_creases(normals, cfg.normal_px, cfg.crease_deg)
     n, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=4, ltype=cv2.CV_16U)
     big = [k for k in range(1, n) if stats[k, cv2.CC_STAT_AREA] >= cfg.min_face_px // 2]
     labels = np.where(np.isin(labels, big), labels, 0).astype(np.uint16)
@@ -168,45 +197,69 @@ def detect_top_faces(frame: DepthFrame, grid: BinGrid, cfg: PickConfig = PickCon
         x0, y0 = max(stats[k, cv2.CC_STAT_LEFT] - g, 0), max(stats[k, cv2.CC_STAT_TOP] - g, 0)
         x1 = stats[k, cv2.CC_STAT_LEFT] + stats[k, cv2.CC_STAT_WIDTH] + g
         y1 = stats[k, cv2.CC_STAT_TOP] + stats[k, cv2.CC_STAT_HEIGHT] + g
-        region = labels[y0:y1, x0:x1] == k
-        vs, us = np.nonzero(region)
+        vs, us = np.nonzero(labels[y0:y1, x0:x1] == k)
         if len(vs) >= cfg.min_face_px:
-            faces.append(_fit_face(xyz[:, vs + y0, us + x0].T.astype(np.float64), region))
+            faces.append(_fit_face(xyz[:, vs + y0, us + x0].T.astype(np.float64), cfg))
     faces.sort(key=lambda f: -f.center[2])
     seen = xyz[:, np.isfinite(z)].T.astype(np.float64)
     return faces, seen
 
 
+def _occupied(xy: np.ndarray, origin: np.ndarray, shape: tuple[int, int], cell: float) -> np.ndarray:
+    """uint8 raster (cells of `cell` m from `origin`) of the cells holding any of the points
+    `xy`, small holes from missing pixels closed; the border cells are left empty."""
+    occ = np.zeros(shape, dtype=np.uint8)
+    ij = np.floor((xy - origin) / cell).astype(int)
+    ok = (ij[:, 0] >= 0) & (ij[:, 0] < shape[0]) & (ij[:, 1] >= 0) & (ij[:, 1] < shape[1])
+    occ[ij[ok, 0], ij[ok, 1]] = 1
+    occ = cv2.morphologyEx(occ, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
+    occ[[0, -1], :] = 0
+    occ[:, [0, -1]] = 0
+    return occ
+
+
+def _distance(mask: np.ndarray, cell: float) -> np.ndarray:
+    """Distance (m) from each non-zero cell of `mask` to the nearest zero cell."""
+    return cv2.distanceTransform(mask, cv2.DIST_L2, 5) * cell
+
+
 def _suction_point(face: TopFace, grid: BinGrid, seen: np.ndarray, cfg: PickConfig,
                    reachable: Callable[[np.ndarray], bool] | None) -> tuple[np.ndarray | None, str]:
-    """The valid suction point nearest the face centre (bin frame), or why there is none."""
-    r = cfg.cup_radius_m
-    if face.width < 2 * r:
-        return None, f"face {face.width * 1e3:.0f} mm wide is narrower than the cup"
-    c, s = np.cos(face.yaw), np.sin(face.yaw)
-    a = np.linspace(-1, 1, 7)
-    ga, gb = np.meshgrid(a * (face.length / 2 - r), a * (face.width / 2 - r), indexing="ij")
-    offsets = np.column_stack([ga.ravel(), gb.ravel()])
-    offsets = offsets[np.argsort(np.hypot(offsets[:, 0], offsets[:, 1]), kind="stable")]
-    xy = face.center[:2] + offsets @ np.array([[c, s], [-s, c]])
+    """The valid suction point nearest the face's centroid (bin frame), or why there is none:
+    the cup's whole disk on the face's points (a partly covered face still seals), off the
+    walls, nothing higher over the tool head, reachable."""
+    r, cell = cfg.cup_radius_m, cfg.raster_m
+    pad = cfg.head_radius_m + 2 * cell
+    lo = face.points[:, :2].min(axis=0) - pad
+    shape = tuple(int(v) for v in np.ceil((face.points[:, :2].max(axis=0) + pad - lo) / cell))
+    on_face = _distance(_occupied(face.points[:, :2], lo, shape, cell), cell) >= r
+    if not on_face.any():
+        return None, "the cup's disk does not fit on the face"
+    ij = np.argwhere(on_face)
+    xy = lo + (ij + 0.5) * cell
     L, W, _ = grid.inner_size
     margin = r + cfg.wall_clearance_m
     off_wall = (xy[:, 0] > margin) & (xy[:, 0] < L - margin) & (xy[:, 1] > margin) & (xy[:, 1] < W - margin)
     if not off_wall.any():
         return None, "the cup would touch a bin wall"
-    zs = face.plane_z(xy)
-    # what stands above the face's own plane (a tilted face rises across the cup itself)
-    above = seen[seen[:, 2] - face.plane_z(seen[:, :2]) > cfg.head_clearance_m]
-    reason = "something higher stands over the cup"
-    for p, zp in zip(xy[off_wall], zs[off_wall]):
-        if np.any(np.hypot(above[:, 0] - p[0], above[:, 1] - p[1]) < cfg.head_radius_m):
-            continue
-        point = np.array([p[0], p[1], zp])
-        if reachable is not None and not reachable(grid.pose.apply(point)):
-            reason = "out of the robot's reach"
-            continue
-        return point, ""
-    return None, reason
+    # what stands above the face's own plane (a tilted face rises across the cup itself),
+    # beyond the depth noise seen on the face
+    near = seen[np.all((seen[:, :2] >= lo) & (seen[:, :2] < lo + np.array(shape) * cell), axis=1)]
+    above = near[near[:, 2] - face.plane_z(near[:, :2]) > cfg.head_clearance_m + 3.0 * face.spread_m]
+    free = np.ones(len(xy), dtype=bool)
+    if len(above):
+        clear = _distance(1 - _occupied(above[:, :2], lo, shape, cell), cell)  # to the nearest higher point
+        free = clear[ij[:, 0], ij[:, 1]] >= cfg.head_radius_m
+    ok = off_wall & free
+    if not ok.any():
+        return None, "something higher stands over the cup"
+    centroid = face.points[:, :2].mean(axis=0)
+    order = np.argsort(np.hypot(*(xy[ok] - centroid).T), kind="stable")
+    for p in xy[ok][order]:
+        point = np.array([p[0], p[1], float(face.plane_z(p))])
+        if reachable is None or reachable(grid.pose.apply(point)):
+            return point, ""
+    return None, "out of the robot's reach"
 
 
 def choose_pick(frame: DepthFrame, grid: BinGrid, cfg: PickConfig = PickConfig(),
@@ -224,9 +277,7 @@ def choose_pick(frame: DepthFrame, grid: BinGrid, cfg: PickConfig = PickConfig()
     checked = []
     target = None
     for face in faces:
-        if face.rectangularity < cfg.min_rectangularity:
-            why = f"not rectangular ({face.rectangularity:.2f}): merged or partly covered faces"
-        elif face.tilt_deg > cfg.max_tilt_deg:
+        if face.tilt_deg > cfg.max_tilt_deg:
             why = f"tilted {face.tilt_deg:.0f} deg"
         else:
             point, why = (None, "a higher face was chosen") if target else _suction_point(face, grid, seen, cfg, reachable)
@@ -235,6 +286,7 @@ def choose_pick(frame: DepthFrame, grid: BinGrid, cfg: PickConfig = PickConfig()
                 axis = R @ np.array([np.cos(face.yaw), np.sin(face.yaw), 0.0])
                 target = PickTarget(
                     position=grid.pose.apply(point),
+                    normal=R @ face.normal,
                     approach=-(R @ face.normal),
                     yaw=wrap_half_turn(float(np.arctan2(axis[1], axis[0]))),
                     face=face,
