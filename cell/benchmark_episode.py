@@ -9,7 +9,6 @@ import time
 from typing import Any
 
 from cell.config import CellConfig
-from cell.episode_config import EpisodeConfig
 
 TARGET_WALL_S_PER_ITEM = 2.0
 
@@ -34,16 +33,16 @@ def bench_episode(args: Any) -> dict[str, Any]:
         torch.set_num_threads(1)
         from cell.episode import check_episode_inputs, run_episode
 
-        base = EpisodeConfig()
+        config_file = getattr(args, "config", None)
+        cell_config = CellConfig.from_toml(config_file) if config_file else CellConfig()
+        base = cell_config.episode
         cfg = dataclasses.replace(
             base, policy=getattr(args, "policy", None) or base.policy, noise=getattr(args, "noise", None) or base.noise,
-            seed=getattr(args, "seed", None) or 0, max_items=getattr(args, "max_items", None) or 0,
+            seed=getattr(args, "seed", None) or base.seed, max_items=getattr(args, "max_items", None) or base.max_items,
         )
         check_episode_inputs(cfg)
         episodes = int(getattr(args, "episodes", None) or 1)
         cpu = time.process_time()
-        config_file = getattr(args, "config", None)
-        cell_config = CellConfig.from_toml(config_file) if config_file else CellConfig()
         records = [run_episode(cell_config, dataclasses.replace(cfg, seed=cfg.seed + i)) for i in range(episodes)]
         cpu = time.process_time() - cpu
     finally:

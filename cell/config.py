@@ -4,7 +4,8 @@
 `CellConfig.from_toml(path)` overrides any field; unknown keys, wrong types and
 impossible values raise `policy.errors.InputError` with a one-line message.
 
-Other sections (perception noise, episodes) nest the same way: define a frozen
+Perception's settings (`[perception.heightmap]`, `.picking`, `.measure`) and the
+episode's (`[episode]`) are sections too. Other sections nest the same way: define a frozen
 dataclass whose fields all have defaults and type hints (float, int, bool, str, tuples,
 nested dataclasses), validate in `__post_init__` with `InputError`, and add it as a
 field of `CellConfig` with `field(default_factory=...)`; the TOML loader needs no change.
@@ -24,6 +25,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from cell.episode_config import EpisodeConfig
+from cell.perception_config import PerceptionConfig
 from policy.errors import InputError
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -99,8 +102,14 @@ class RobotConfig:
 class SuctionConfig:
     """Seal and holding limits of the suction cup (geometry lives in assets/suction_tool.xml)."""
 
-    max_force: float = 60.0  # N a 40 mm cup at ~50 kPa vacuum holds before it lets go
-    max_moment: float = 2.0  # N m peel moment at the cup before the seal breaks
+    # A cup lets go when the pull exceeds vacuum x sealed area: the tool's 40 mm bellows cup
+    # (assets/suction_tool.xml) at -60 kPa, a common ejector vacuum, holds
+    # 60e3 Pa x pi (0.02 m)^2 = 75 N (vendors' theoretical holding force, e.g. Schmalz or
+    # Piab tables for 40 mm cups at -0.6 bar, list the same product of pressure and area).
+    max_force: float = 75.0
+    # Peel: a moment tips the cup about its lip, against that force acting at the centre:
+    # 75 N x 0.02 m = 1.5 N m; the bellows' give adds some before the lip lifts
+    max_moment: float = 2.0
     max_tilt_deg: float = 12.0  # angle between cup axis and face normal allowing a seal
     max_face_tilt_deg: float = 35.0  # a "top face" has its normal within this of world up
     touch_distance: float = 0.003  # cup face within this of the box face counts as touching
@@ -116,17 +125,32 @@ class MotionConfig:
     """IK, trajectory limits and the pick-and-place waypoints."""
 
     max_joint_speed: float = 3.0  # rad/s (UR5e: 3.14)
-    max_joint_accel: float = 8.0  # rad/s^2
+    max_joint_accel: float = 12.0  # rad/s^2 (UR5e arms in picking cells run at 10-15)
     max_tcp_speed: float = 1.0  # m/s on Cartesian segments (UR5e: 1 m/s)
-    approach_speed: float = 0.08  # m/s for the last `slow_distance` of a descent
-    in_bin_speed: float = 0.25  # m/s moving a carried box below a rim (lifting out, lowering in)
+    approach_speed: float = 0.1  # m/s for the last `slow_distance` of a descent (guarded)
+    in_bin_speed: float = 0.5  # m/s lowering a carried box into the packing bin, to `slow_distance` above its target
+    lift_distance: float = 0.03  # m straight out along the face normal after the seal ...
+    unstick_speed: float = 0.05  # m/s ... gently: what rests on or against the box slides off
+    # m/s taking a box out of the pile: neighbours leaning on it slide off instead of being
+    # jerked along (at 0.25 m/s their friction peeled a 40 mm cup with > 2 N m)
+    lift_speed: float = 0.12
+    # a lift stops and puts the box back when the cup's load passes this fraction of its
+    # rating (force and moment, read as a wrist force-torque sensor does): a box wedged in
+    # the pile is left for later instead of being torn off the cup
+    lift_abort_load: float = 0.8
     slow_distance: float = 0.03
     clearance: float = 0.05  # carried box bottom above every rim on transfers
     release_gap: float = 0.002  # box bottom above its target when the weld opens
-    station_box_gap: float = 0.25  # m from the up-looking camera to the bottom of the largest box
-    attach_dwell: float = 0.15  # s, vacuum build-up before lifting
-    release_dwell: float = 0.15  # s, vacuum release before retreating
-    in_position_dwell: float = 0.25  # s holding still before the release: the servo's lag decays
+    # m from the up-looking camera to the bottom face of the largest box. The worst in-hand
+    # pose (a 16 cm square face held with the cup at a corner: centre 6 cm off along both
+    # axes) reaches 0.2 m from the optical axis; at 0.40 m a 60 deg fovy sees 0.23 m
+    # either side of it (~30 px margin), and it is beyond a D415/D435's ~0.3 m minimum range
+    station_box_gap: float = 0.40
+    # s, vacuum build-up before lifting (an ejector on a 40 mm cup: 50-100 ms); also lets
+    # the weld's take-over of the pad's contact load ring out (~40 ms) before the lift
+    attach_dwell: float = 0.1
+    release_dwell: float = 0.1  # s, vacuum release (blow-off pulse) before retreating
+    in_position_dwell: float = 0.15  # s holding still before the release: the servo's lag decays
     ik_position_tolerance: float = 1e-3
     ik_orientation_tolerance: float = 0.005  # rad
     ik_max_iterations: int = 300
@@ -135,9 +159,12 @@ class MotionConfig:
     max_placement_force: float = 40.0  # N carried box against anything while placing -> collision
 
     def __post_init__(self) -> None:
-        for name in ("max_joint_speed", "max_joint_accel", "max_tcp_speed", "approach_speed", "in_bin_speed", "path_step"):
+        for name in ("max_joint_speed", "max_joint_accel", "max_tcp_speed", "approach_speed", "in_bin_speed", "lift_speed",
+                     "unstick_speed", "lift_distance", "path_step"):
             _require(getattr(self, name) > 0, f"motion.{name} must be positive")
         _require(self.ik_max_iterations >= 1, "motion.ik_max_iterations must be >= 1")
+        _require(0 < self.lift_abort_load < 1, f"motion.lift_abort_load {self.lift_abort_load} outside (0, 1)")
+        _require(self.attach_dwell >= 0.05, f"motion.attach_dwell {self.attach_dwell} s: the seal needs >= 0.05 s")
         _require(0 <= self.release_gap <= 0.02, f"motion.release_gap {self.release_gap} m outside [0, 0.02]")
 
 
@@ -183,7 +210,9 @@ class CameraConfig:
 class CamerasConfig:
     packing: CameraConfig = CameraConfig(pos=(0.0, -0.55, 1.55), target=(0.0, -0.55, 0.6), fovy_deg=42.0)
     source: CameraConfig = CameraConfig(pos=(0.0, 0.48, 1.65), target=(0.0, 0.48, 0.6), fovy_deg=42.0)
-    station: CameraConfig = CameraConfig(pos=(0.45, 0.0, 0.70), target=(0.45, 0.0, 1.5), up=(1.0, 0.0, 0.0), fovy_deg=60.0)
+    # the image's long side points away from the robot (x): across it (y, 60 deg) the bins'
+    # rims stay out of view up to the cup plane, along it (75 deg) the pedestal does
+    station: CameraConfig = CameraConfig(pos=(0.5, 0.0, 0.56), target=(0.5, 0.0, 1.5), up=(0.0, 1.0, 0.0), fovy_deg=60.0)
     overview: CameraConfig = CameraConfig(pos=(2.0, 1.1, 2.0), target=(0.0, -0.05, 0.85), up=(0.0, 0.0, 1.0), fovy_deg=45.0)
 
 
@@ -227,6 +256,8 @@ class CellConfig:
     pile: PileConfig = field(default_factory=PileConfig)
     cameras: CamerasConfig = field(default_factory=CamerasConfig)
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
+    perception: PerceptionConfig = field(default_factory=PerceptionConfig)
+    episode: EpisodeConfig = field(default_factory=EpisodeConfig)  # the base `--flags` override
 
     def __post_init__(self) -> None:
         inner = self.bins.packing.inner_size

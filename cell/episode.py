@@ -91,6 +91,7 @@ class Episode:
 
     def __init__(self, cell_config: CellConfig, cfg: EpisodeConfig) -> None:
         self.cfg, self.cell_config = cfg, cell_config
+        self.perception = cell_config.perception
         self.policy = make_policy(cfg.policy, cfg.checkpoint or None)
         if "torch" in sys.modules:  # a learned policy: decide on one core, as the robot loop does
             # (torch's default pool of every core ran a batch-of-one forward 100x slower here)
@@ -112,6 +113,7 @@ class Episode:
         self.items: list[dict[str, Any]] = []
         self.failures: list[Failure] = []
         self.recorder: EpisodeRecorder | None = None
+        self.pick_load: dict[str, float] = {}  # peak cup load lifting the item in hand out of the pile
 
     # ------------------------------------------------------------------ sensing
     def look(self, camera: str) -> DepthFrame:
@@ -122,18 +124,23 @@ class Episode:
         """Pick the box perception chooses; (held box or None, why the episode ends)."""
         failed: list[np.ndarray] = []  # suction points where the cup did not seal: try elsewhere
 
-        def untried(point: np.ndarray) -> bool:
-            return all(np.linalg.norm(point[:2] - p[:2]) > RETRY_DISTANCE_M for p in failed)
+        def pickable(point: np.ndarray) -> bool:  # not where the cup failed, and within the arm's reach
+            return all(np.linalg.norm(point[:2] - p[:2]) > RETRY_DISTANCE_M for p in failed) and self.cell.can_reach(point, 0.0)
 
         why = ""
         for _ in range(PICK_ATTEMPTS):
-            result = choose_pick(self.look("source"), self.source_grid, reachable=untried)
+            result = choose_pick(self.look("source"), self.source_grid, self.perception.picking, reachable=pickable)
             if not result.ok:
                 return None, "source_empty" if not result.faces else f"unpickable: {result.reason}"
             target, err = result.target, self.noise.pick()
             point = target.position + [err.dx, err.dy, 0.0]
-            outcome = self.cell.pick(-1, point, target.yaw + err.dyaw)
+            if not self.cell.can_reach(point, target.yaw + err.dyaw, -target.approach):
+                failed.append(target.position)  # a tilted face whose normal the wrist cannot follow
+                why = f"the arm cannot approach the face at {np.round(point, 3).tolist()} along its normal"
+                continue
+            outcome = self.cell.pick(-1, point, target.yaw + err.dyaw, normal=-target.approach)
             if outcome.ok:
+                self.pick_load = {"pull_n": round(outcome.max_pull, 3), "moment_nm": round(outcome.max_moment, 3)}
                 return outcome.box, ""
             if outcome.failure in ("ik", "drop"):
                 kind = OUTCOME_KINDS[outcome.failure]
@@ -146,7 +153,7 @@ class Episode:
     def measure(self) -> BoxMeasurement:
         self.cell.present_at_station()
         pos, rot = self.cell.tcp_pose()  # the robot knows its TCP from its joint encoders
-        return measure_box(self.look("station"), Pose(rot, pos))
+        return measure_box(self.look("station"), Pose(rot, pos), self.perception.measure)
 
     # ------------------------------------------------------------------ planning
     def item_cells(self, m: BoxMeasurement) -> tuple[int, int, int]:
@@ -186,7 +193,7 @@ class Episode:
         if not m.ok:  # the cell cannot go on without knowing the box: it stops, box in hand
             return f"unmeasurable: {m.reason}"
         packing = self.look("packing")
-        hm = build_heightmap(packing, self.grid)
+        hm = build_heightmap(packing, self.grid, self.perception.heightmap)
         if not hm.ok:
             return f"no_heightmap: {hm.reason}"
         hm_err = np.abs(hm.heightmap * self.frame.cell - true_heightmap(self.cell.true_boxes(), self.frame))
@@ -224,6 +231,7 @@ class Episode:
             "yaw_error_deg": _axis_yaw_error(plan.yaw, final),
             "heightmap_error_mm": {"mean": _mm(hm_err.mean()), "max": _mm(hm_err.max())},
             "max_contact_n": round(outcome.max_contact_force, 3),
+            "pick_load": self.pick_load,
             "decision_ms": round(plan.decision_ms, 3),
             "failures": [f.kind for f in failures],
         })
@@ -264,7 +272,7 @@ def run_episode(cell_config: CellConfig, cfg: EpisodeConfig, video: VideoOutput 
     setup_s = time.perf_counter() - t0
     limit = cfg.max_items or len(ep.cell.boxes_spec)  # no pile outlasts its own boxes
     end = "max_items" if cfg.max_items else "source_empty"
-    filming = EpisodeRecorder(ep.cell.model, ep.cell.data, video) if video else contextlib.nullcontext()
+    filming = EpisodeRecorder(ep.cell, video) if video else contextlib.nullcontext()
     try:
         with filming as ep.recorder, tqdm(total=limit, unit="item", desc=f"seed {cfg.seed}", disable=not progress,
                                           leave=False) as bar:

@@ -10,6 +10,7 @@
     frame = cell.packing_bin_frame()         # planner grid <-> world
     cell.true_pick_candidates()              # ideal sensing's pickable boxes; cell.can_reach(...)
     cell.box_contacts(i), cell.max_penetration(), cell.held, cell.last_drop
+    cell.on_step.append(fn)                  # fn() after every physics step (video frames)
 
 `place` targets are the box's bottom-face centre in the world and its yaw (the yaw of
 the box's first footprint axis; boxes are symmetric, so yaw counts modulo 180 deg).
@@ -47,6 +48,7 @@ from policy.errors import InputError
 
 REST_SPEED = 0.001  # m/s: a box is at rest below this
 MONITOR_EVERY = 5  # physics steps between suction-load and contact-force checks
+UNWRAP_MARGIN = np.pi / 2  # rad a transfer leaves a joint from its range limit
 
 
 @dataclass(frozen=True)
@@ -121,9 +123,11 @@ class BinFrame:
 class PickOutcome:
     ok: bool
     box: int | None  # the box actually held (the cup seals on what it touches)
-    failure: str | None  # "ik", "no_contact", "no_seal", "drop"
+    failure: str | None  # "ik", "no_contact", "no_seal", "stuck" (put back: try another), "drop"
     detail: str = ""
     duration_s: float = 0.0
+    max_pull: float = 0.0  # N, largest pull on the cup while lifting the box out
+    max_moment: float = 0.0  # N m, largest peel moment on the cup (while pulled) then
 
 
 @dataclass(frozen=True)
@@ -144,6 +148,8 @@ class _Monitor:
     max_force_with: str = ""
     dropped: str | None = None
     speeds: list[float] = field(default_factory=list)
+    max_pull: float = 0.0  # cup load, as `Suction.check_hold` judges it
+    max_moment: float = 0.0
 
 
 class Cell:
@@ -171,6 +177,9 @@ class Cell:
         self.data.ctrl[self.arm_act] = self.home
         self.q_ref = self.home.copy()
         self.last_drop: str | None = None
+        # called after every physics step of the cell's motions (not of the pile drop):
+        # observers such as the video recorder, without MuJoCo's global callbacks
+        self.on_step: list[Callable[[], None]] = []
         mujoco.mj_forward(m, self.data)
         PileDropper(m, self.data, config, list(self.box_bodies)).drop(rng)
         self.data.time = 0.0
@@ -328,7 +337,7 @@ class Cell:
         above = TcpPose(np.array([point[0], point[1], self.transfer_z["source"]]), yaw)
         slow = TcpPose(point + mc.slow_distance * up, yaw, -up)
         below = TcpPose(point - mc.slow_distance * up, yaw, -up)
-        failure = self._transfer(above, "source") or self._line(above, slow, mc.max_tcp_speed)
+        failure = self._transfer(above, "source", toward=slow) or self._line(above, slow, mc.max_tcp_speed)
         if not failure:
             failure = self._line(slow, below, mc.approach_speed, stop=lambda: bool(self.suction.touching()))
         if failure:
@@ -338,27 +347,82 @@ class Cell:
         if seal.box is None:
             self._line(self._current_pose(), above, mc.max_tcp_speed)
             return PickOutcome(False, None, "no_seal" if touched else "no_contact", seal.reason, self.data.time - t0)
+        # the vacuum builds while the arm stands with the cup pressed on the face: nothing
+        # pulls on the seal yet, so it is judged from the lift on (the weld taking over the
+        # pad's contact load rings for ~40 ms here, at up to 6 N m, none of it a real peel)
+        self._hold(mc.attach_dwell, None)
         mon = _Monitor()
-        self._hold(mc.attach_dwell, mon)
-        lifted = TcpPose(above.pos, yaw, -up)
-        start = self._current_pose()
-        clear = TcpPose(np.array([*start.pos[:2], max(start.pos[2] + mc.slow_distance, self._rim("source") + mc.clearance)]), yaw, -up)
-        failure = None if mon.dropped else self._line(start, clear, mc.in_bin_speed, monitor=mon)  # ease out of the pile
-        if not failure and not mon.dropped:
-            failure = self._line(clear, lifted, mc.max_tcp_speed, monitor=mon)
+        failure = self._lift_out(point, up, yaw, mon)
         detail = f"requested box {box}, sealed box {seal.box}" if 0 <= box != seal.box else ""
+        load = (mon.max_pull, mon.max_moment)
         if mon.dropped:
-            return PickOutcome(False, None, "drop", mon.dropped, self.data.time - t0)
+            return PickOutcome(False, None, "drop", mon.dropped, self.data.time - t0, *load)
         if failure:
-            return PickOutcome(False, seal.box, "ik", failure, self.data.time - t0)
-        return PickOutcome(True, seal.box, None, detail, self.data.time - t0)
+            kind, why = failure
+            return PickOutcome(False, seal.box if kind == "ik" else None, kind, why, self.data.time - t0, *load)
+        return PickOutcome(True, seal.box, None, detail, self.data.time - t0, *load)
+
+    def _lift_out(self, point: np.ndarray, up: np.ndarray, yaw: float, mon: _Monitor) -> tuple[str, str] | None:
+        """Take a sealed box out of the pile: slowly (`unstick_speed`) straight out along the
+        face normal (a nested box slides out of its neighbours instead of levering them),
+        then up at `lift_speed` until its bottom is above where its top was (its height
+        is not known yet, at most `pile.max_edge`); then fast to the transfer pose, upright.
+
+        The lift is guarded by the cup's load (as a wrist force-torque sensor reads it): a
+        box wedged in the pile that loads the cup past `lift_abort_load` of its rating is
+        put back down and let go ("stuck"), before the seal would break. Returns
+        (failure kind, detail) or None; a drop is left in `mon`."""
+        mc = self.config.motion
+        start = self._current_pose()
+        unstuck = TcpPose(start.pos + mc.lift_distance * self._away_from_walls(point, up), yaw, -up)
+        lifted = TcpPose(np.array([point[0], point[1], self.transfer_z["source"]]), yaw)
+        clear_z = min(lifted.pos[2], max(unstuck.pos[2], point[2] + self.config.pile.max_edge + mc.slow_distance))
+        clear = TcpPose(np.array([*unstuck.pos[:2], clear_z]), yaw, -up)
+        rating = self.config.suction
+        loads: list[tuple[float, float]] = []
+
+        def overloaded() -> bool:
+            pull, moment = self.suction.hold_load()
+            if pull > mc.lift_abort_load * rating.max_force or (pull > 0 and moment > mc.lift_abort_load * rating.max_moment):
+                loads.append((pull, moment))
+            return bool(loads)
+
+        failure = None
+        for a, b, speed in ((start, unstuck, mc.unstick_speed), (unstuck, clear, mc.lift_speed), (clear, lifted, mc.max_tcp_speed)):
+            failure = self._line(a, b, speed, monitor=mon, stop=overloaded)
+            if failure or loads or mon.dropped:
+                break
+        if loads and not mon.dropped:
+            self._line(self._current_pose(), start, mc.lift_speed, monitor=mon)
+            if mon.dropped:  # let go on the way back down
+                return None
+            box = self.suction.release()
+            self._hold(mc.release_dwell, _Monitor())
+            self._line(self._current_pose(), lifted, mc.max_tcp_speed)
+            return "stuck", f"box {box} loaded the cup with {loads[0][0]:.0f} N, {loads[0][1]:.2f} N m lifting it; put back"
+        return None if failure is None else ("ik", failure)
+
+    def _away_from_walls(self, point: np.ndarray, normal: np.ndarray) -> np.ndarray:
+        """The face normal without the horizontal part that points into a source-bin wall
+        closer than the largest box: a box leaning on a wall is tilted towards it, and
+        lifting it along its normal would drag it up the wall, levering the cup."""
+        b = self.config.bins.source
+        lo = np.array(b.center_xy) - np.array(b.inner_size[:2]) / 2
+        hi = lo + b.inner_size[:2]
+        near = self.config.pile.max_edge
+        d = np.array(normal, dtype=float)
+        for k in range(2):
+            if (d[k] < 0 and point[k] - lo[k] < near) or (d[k] > 0 and hi[k] - point[k] < near):
+                d[k] = 0.0
+        return d / np.linalg.norm(d)
 
     def can_reach(self, point: np.ndarray, yaw: float, normal: np.ndarray | None = None) -> bool:
-        """Whether the IK finds the approach and pick poses at `point` (for choosing a reachable box)."""
+        """Whether the IK finds the approach pose above `point` and, from there, as the
+        descent does, the pick pose (for choosing a reachable box)."""
         up = np.array([0.0, 0.0, 1.0]) if normal is None else np.asarray(normal, dtype=float) / np.linalg.norm(normal)
         seed, point = self.seeds["source"], np.asarray(point, dtype=float)
-        poses = (TcpPose(point + self.config.motion.slow_distance * up, yaw, -up), TcpPose(point, yaw, -up))
-        return not any(isinstance(self.ik.solve(p, seed, seed), IKFailure) for p in poses)
+        q = self.ik.solve(TcpPose(point + self.config.motion.slow_distance * up, yaw, -up), seed, seed)
+        return not isinstance(q, IKFailure) and not isinstance(self.ik.solve(TcpPose(point, yaw, -up), q, seed), IKFailure)
 
     @property
     def held(self) -> int | None:
@@ -444,9 +508,15 @@ class Cell:
     def _current_pose(self) -> TcpPose:
         return TcpPose.from_matrix(*self.tcp_pose())
 
-    def _transfer(self, pose: TcpPose, region: str, monitor: _Monitor | None = None) -> str | None:
-        """Joint-space move to `pose`, solved from the region's seed posture."""
+    def _transfer(self, pose: TcpPose, region: str, monitor: _Monitor | None = None,
+                  toward: TcpPose | None = None) -> str | None:
+        """Joint-space move to `pose`, solved from the region's seed posture, or from the
+        solution at `toward` (where the next straight descent ends) when there is one:
+        the descent then starts in the arm configuration that reaches its end."""
         seed = self.seeds[region]
+        if toward is not None:
+            q_end = self.ik.solve(toward, seed, seed)
+            seed = seed if isinstance(q_end, IKFailure) else q_end
         q = self.ik.solve(pose, seed, seed)
         if isinstance(q, IKFailure):
             return q.message()
@@ -465,7 +535,7 @@ class Cell:
         self._execute(traj, monitor, stop, watch)
         return None
 
-    def _hold(self, seconds: float, monitor: _Monitor, watch: int | None = None) -> None:
+    def _hold(self, seconds: float, monitor: _Monitor | None, watch: int | None = None) -> None:
         n = max(1, int(round(seconds / self.model.opt.timestep)))
         traj = Trajectory(q=np.repeat(self.q_ref[None], n, axis=0), qd=np.zeros((n, len(self.q_ref))))
         self._execute(traj, monitor, None, watch)
@@ -485,6 +555,8 @@ class Cell:
             else:
                 d.qfrc_applied[self.arm_vadr] = 0.0
             mujoco.mj_step(m, d)
+            for observer in self.on_step:
+                observer()
             if watch is not None and monitor is not None:
                 v = self.box_vadr[watch]
                 monitor.speeds.append(float(np.linalg.norm(d.qvel[v : v + 3])))
@@ -493,6 +565,9 @@ class Cell:
                     for name, force in self.box_contacts(held):
                         if name != self.names.cup_geom and force > monitor.max_force:
                             monitor.max_force, monitor.max_force_with = force, name
+                pull, moment = self.suction.hold_load()
+                monitor.max_pull = max(monitor.max_pull, pull)
+                monitor.max_moment = max(monitor.max_moment, moment if pull > 0 else 0.0)
                 why = self.suction.check_hold()
                 if why:
                     monitor.dropped = self.last_drop = f"box {held}: {why}"
@@ -559,11 +634,14 @@ class Cell:
 
     @staticmethod
     def _unwrap_near(q: np.ndarray, ref: np.ndarray) -> np.ndarray:
-        """Same pose, joint angles shifted by 2 pi where that is closer to `ref` (within joint range)."""
+        """Same pose, joint angles shifted by 2 pi where that is closer to `ref`, unless that
+        leaves less than `UNWRAP_MARGIN` to the +-2 pi range: a joint parked at its limit
+        cannot follow the next Cartesian segment past it (a base wound to -2 pi over the
+        source bin could not descend there)."""
         out = q.copy()
         for j in range(len(q)):
             k = np.round((ref[j] - q[j]) / (2 * np.pi))
-            if abs(q[j] + 2 * np.pi * k) <= 2 * np.pi:
+            if abs(q[j] + 2 * np.pi * k) <= 2 * np.pi - UNWRAP_MARGIN:
                 out[j] = q[j] + 2 * np.pi * k
         return out
 

@@ -201,19 +201,17 @@ class VideoOutput:
 class EpisodeRecorder:
     """Films an episode while physics runs: one overview frame every `speed / fps` simulated s.
 
-    The cell steps physics inside its own motion code, so frames are taken from MuJoCo's
-    per-step control callback (`mjcb_control`, called by every `mj_step` after the
-    kinematics are up to date); it is installed only while recording.
+    The cell steps physics inside its own motion code, so frames are taken from its
+    per-step hook (`Cell.on_step`), attached only while recording.
     """
 
-    def __init__(self, model: Any, data: Any, output: VideoOutput, camera: str = "overview") -> None:
-        self.data, self.settings = data, output.settings
+    def __init__(self, cell: Any, output: VideoOutput, camera: str = "overview") -> None:
+        self.cell, self.data, self.settings = cell, cell.data, output.settings
         self.composer = FrameComposer(output.settings)
-        self._renderer = OverviewRenderer(model, camera, output.settings)
+        self._renderer = OverviewRenderer(cell.model, camera, output.settings)
         self._writer = VideoWriter(output.path, output.settings)
         self._period = output.settings.speed / output.settings.fps
-        self._next = float(data.time)
-        self._error: BaseException | None = None
+        self._next = float(cell.data.time)
 
     @property
     def frames(self) -> int:
@@ -228,29 +226,19 @@ class EpisodeRecorder:
         """One frame now (also used for stills between motions)."""
         self._writer.write(self.composer.compose(self._renderer.render(self.data)))
 
-    def _on_step(self, model: Any, data: Any) -> None:
-        if self._error is not None or data.time + 1e-9 < self._next:
-            return
-        self._next += self._period
-        try:
+    def _on_step(self) -> None:
+        if self.data.time + 1e-9 >= self._next:
+            self._next += self._period
             self.capture()
-        except BaseException as exc:  # noqa: BLE001 - re-raised outside the C callback
-            self._error = exc
 
     def __enter__(self) -> "EpisodeRecorder":
-        import mujoco
-
-        mujoco.set_mjcb_control(self._on_step)
+        self.cell.on_step.append(self._on_step)
         return self
 
     def __exit__(self, exc_type: Any, *exc: object) -> None:
-        import mujoco
-
-        mujoco.set_mjcb_control(None)
+        self.cell.on_step.remove(self._on_step)
         self._renderer.close()
-        self._writer.close(ok=exc_type is None and self._error is None)
-        if self._error is not None and exc_type is None:
-            raise self._error
+        self._writer.close(ok=exc_type is None)
 
 
 def bench_video(args: Any) -> dict[str, Any]:

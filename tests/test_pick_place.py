@@ -58,3 +58,27 @@ def test_twenty_cycles_land_where_commanded():
     records = run_cycles(Cell(cfg, seed=0), 20)
     _check(records)
     assert "drop" not in records[-1].failed_picks
+
+
+
+
+@pytest.mark.parametrize("abort_load", [0.8, 0.01])
+def test_lift_out_of_the_pile_is_guarded_by_the_cup_load(abort_load):
+    """The default pile's first pickable box comes out well within the cup's rating; with
+    a guard that trips on any load the box is put back where it was and let go, not dropped."""
+    cfg = CellConfig()
+    cfg = dataclasses.replace(cfg, motion=dataclasses.replace(cfg.motion, lift_abort_load=abort_load))
+    cell = Cell(cfg, seed=2)
+    box = cell.true_pick_candidates()[0]
+    outcome = cell.pick(box.index, box.top_center, box.yaw, box.up)
+    if abort_load == 0.8:
+        assert outcome.ok and cell.held == box.index, outcome
+        assert 0 < outcome.max_pull <= abort_load * cfg.suction.max_force
+        assert outcome.max_moment <= abort_load * cfg.suction.max_moment
+        assert cell.true_box(box.index).bottom_center[2] > box.top_center[2]  # out of its nest
+    else:
+        assert outcome.failure == "stuck" and "put back" in outcome.detail and cell.held is None, outcome
+        assert outcome.box is None
+        cell.settle(1.0)
+        after = cell.true_box(box.index)
+        assert after.location == "source" and np.linalg.norm(after.pos - box.pos) < 0.01

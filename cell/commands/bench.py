@@ -7,13 +7,14 @@ import importlib
 
 from policy.errors import InputError
 
-HELP = "benchmark a subject (env, train, cell, perception, video)"
+HELP = "benchmark a subject (env, train, cell, episode, perception, video)"
 
 # subject -> (module, function); imported only when asked for
 SUBJECTS: dict[str, tuple[str, str]] = {
     "env": ("policy.benchmark", "bench_env"),
-    "train": ("policy.benchmark", "bench_train"),
+    "train": ("policy.train_benchmark", "bench_train"),
     "cell": ("cell.benchmark", "bench_cell"),
+    "episode": ("cell.benchmark_episode", "bench_episode"),
     "perception": ("perception.benchmark", "bench_perception"),
     "video": ("cell.video", "bench_video"),
 }
@@ -24,6 +25,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--bin-scale", type=int, default=1, help="Bin-10 S: a (10 S)^3 bin with RS items x S")
     parser.add_argument("--num-envs", type=int, default=64, help="parallel environments")
     parser.add_argument("--seconds", type=float, default=3.0, help="measured duration")
+    parser.add_argument("--preset", help="train: training preset (default paper)")
+    episode = parser.add_argument_group("episode")
+    episode.add_argument("--episodes", type=int, help="episodes, seeds seed .. seed+N-1 (default 1)")
+    episode.add_argument("--config", metavar="FILE.toml", help="cell configuration (every parameter)")
+    episode.add_argument("--policy", help="packing policy (default: the config's, gopt)")
+    episode.add_argument("--noise", help="sensing noise profile (default: the config's, nominal)")
+    episode.add_argument("--seed", type=int, help="seed of the first episode (default 0)")
+    episode.add_argument("--max-items", type=int, metavar="K", help="stop after K items (default: no cap)")
     parser.add_argument("--json", action="store_true", help="print the result as one JSON line")
 
 

@@ -52,7 +52,7 @@ def load_cell_config(args: argparse.Namespace) -> CellConfig:
 
 def episode_config(args: argparse.Namespace, cell_config: CellConfig) -> EpisodeConfig:
     """The base episode config: config file values overridden by the flags given."""
-    base = getattr(cell_config, "episode", EpisodeConfig())
+    base = cell_config.episode
     flags: dict[str, Any] = {
         "seed": args.seed, "policy": args.policy, "checkpoint": args.checkpoint,
         "max_items": args.max_items,
