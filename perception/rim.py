@@ -19,7 +19,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from perception.camera import DepthFrame, Pose
-from perception.surface import surface_points
+from perception.surface import surface_points, work_points
 
 
 @dataclass(frozen=True)
@@ -54,7 +54,7 @@ def fit_rim(frame: DepthFrame, work: Pose, inner_size: tuple[float, float, float
             steep_slope: float, cfg: RimConfig = RimConfig()) -> RimFit:
     """Plane z = a x + b y + c of the rim top in the `work` frame (inner bottom corner)."""
     xyz, steep = surface_points(frame, work, median_px, steep_slope)
-    raw = surface_points(frame, work, 0, steep_slope)[0][2]
+    raw = work_points(frame, work)[2]
     x, y, z = xyz
     L, W, H = inner_size
     o = cfg.outside_m

@@ -95,6 +95,14 @@ def _steep_kernel(xyz, slope):  # pragma: no cover - compiled
 _MISSING = np.float32(1e3)  # stands in for missing heights inside the median filter
 
 
+def work_points(frame: DepthFrame, work: Pose) -> np.ndarray:
+    """(3, H, W) float32 points (x, y, z planes) of the depth image in the `work` frame, NaN where missing."""
+    depth = np.ascontiguousarray(frame.depth, dtype=np.float32)
+    to_work = work.inverse().compose(frame.pose)
+    u, v = (a.astype(np.float32) for a in pixel_rays(frame.intrinsics))
+    return _points_kernel(depth, u, v, to_work.R.astype(np.float32), to_work.t.astype(np.float32))
+
+
 def surface_points(
     frame: DepthFrame, work: Pose, median_px: int, steep_slope: float, median_max_change: float = 0.01
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -108,11 +116,7 @@ def surface_points(
     Where the filter would change a height by more than `median_max_change` the pixel
     sits on a step (an edge, a corner) and keeps its own height: the filter removes
     noise, it does not move edges."""
-    intr = frame.intrinsics
-    depth = np.ascontiguousarray(frame.depth, dtype=np.float32)
-    to_work = work.inverse().compose(frame.pose)
-    u, v = (a.astype(np.float32) for a in pixel_rays(intr))
-    xyz = _points_kernel(depth, u, v, to_work.R.astype(np.float32), to_work.t.astype(np.float32))
+    xyz = work_points(frame, work)
     if median_px:
         zf = cv2.medianBlur(_with_sentinel(xyz[2], _MISSING), median_px)
         _accept_filtered(xyz[2], zf, np.float32(median_max_change))
