@@ -220,10 +220,10 @@ class _View:
 def _view(frame: DepthFrame, grid: BinGrid, cfg: HeightmapConfig) -> _View:
     L, W, _ = grid.shape
     noise = 0.0
-    if cfg.level_on_rim:
-        frame, rim = level_to_rim(frame, grid.pose, grid.inner_size, cfg.median_px, cfg.steep_slope)
-        noise = rim.sigma_m
     xyz, steep = surface_points(frame, grid.pose, cfg.median_px, cfg.steep_slope, cfg.median_max_change_m)
+    if cfg.level_on_rim:
+        frame, xyz, rim = level_to_rim(frame, grid.pose, grid.inner_size, xyz, steep)
+        noise = rim.sigma_m
     cam = grid.pose.inverse().apply(frame.pose.t)
     z_max = grid.inner_size[2] + cfg.max_above_rim_m
     measured, shadow = _bin_and_shadow(

@@ -19,7 +19,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from perception.camera import DepthFrame, Pose
-from perception.surface import surface_points, work_points
+from perception.surface import work_points
 
 
 @dataclass(frozen=True)
@@ -50,11 +50,12 @@ def _plane(xy: np.ndarray, z: np.ndarray) -> np.ndarray:
     return np.linalg.lstsq(A, z, rcond=None)[0]
 
 
-def fit_rim(frame: DepthFrame, work: Pose, inner_size: tuple[float, float, float], median_px: int,
-            steep_slope: float, cfg: RimConfig = RimConfig()) -> RimFit:
-    """Plane z = a x + b y + c of the rim top in the `work` frame (inner bottom corner)."""
-    xyz, steep = surface_points(frame, work, median_px, steep_slope)
-    raw = work_points(frame, work)[2]
+def fit_rim(xyz: np.ndarray, steep: np.ndarray, raw_z: np.ndarray, inner_size: tuple[float, float, float],
+            cfg: RimConfig = RimConfig()) -> RimFit:
+    """Plane z = a x + b y + c of the rim top in the work frame (inner bottom corner), from
+    a frame's filtered points and steepness mask (`surface_points`) and its unfiltered
+    heights (`raw_z`, for the noise)."""
+    raw = raw_z
     x, y, z = xyz
     L, W, H = inner_size
     o = cfg.outside_m
@@ -95,12 +96,15 @@ def _correction(fit_coef: tuple[float, float, float], inner_size: tuple[float, f
     return Pose(R, np.array([L / 2, W / 2, H]) - R @ pivot)
 
 
-def level_to_rim(frame: DepthFrame, work: Pose, inner_size: tuple[float, float, float], median_px: int,
-                 steep_slope: float, cfg: RimConfig = RimConfig()) -> tuple[DepthFrame, RimFit]:
-    """The frame with its pose corrected so that the bin's rim is where the bin says it is."""
-    fit = fit_rim(frame, work, inner_size, median_px, steep_slope, cfg)
+def level_to_rim(frame: DepthFrame, work: Pose, inner_size: tuple[float, float, float], xyz: np.ndarray,
+                 steep: np.ndarray, cfg: RimConfig = RimConfig()) -> tuple[DepthFrame, np.ndarray, RimFit]:
+    """The frame with its pose corrected so that the bin's rim is where the bin says it is,
+    and its work-frame points `xyz` (from `surface_points`) moved the same way; the
+    steepness mask stays valid (the correction is a fraction of a degree)."""
+    fit = fit_rim(xyz, steep, work_points(frame, work)[2], inner_size, cfg)
     if not fit.ok:
-        return frame, fit
+        return frame, xyz, fit
     fix = _correction((*fit.slope, inner_size[2] + fit.offset_m), inner_size)
     pose = work.compose(fix).compose(work.inverse()).compose(frame.pose)
-    return replace(frame, pose=pose), fit
+    moved = np.einsum("ij,jhw->ihw", fix.R.astype(np.float32), xyz) + fix.t.astype(np.float32)[:, None, None]
+    return replace(frame, pose=pose), moved.astype(np.float32), fit
