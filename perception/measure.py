@@ -25,6 +25,7 @@ import cv2
 import numpy as np
 
 from perception.camera import DepthFrame, Pose, pixel_rays, valid_depth
+from perception.surface import surface_normals
 
 
 @dataclass(frozen=True)
@@ -67,14 +68,11 @@ def face_tilt_deg(pts: np.ndarray, k: int, max_turn_deg: float = 15.0, band_m: f
     `max_turn_deg` of the median normal (the face fills most of the view; the sides, seen
     at grazing angles, drop out, and so do stray bits of the tool beside a small box),
     and its plane is fitted to those points within `band_m` (or 3 robust sigmas) of it."""
-    du = pts[k:-k, 2 * k:] - pts[k:-k, : -2 * k]
-    dv = pts[2 * k:, k:-k] - pts[: -2 * k, k:-k]
-    n = np.cross(du, dv)
+    n = np.moveaxis(surface_normals(np.moveaxis(pts, -1, 0), k), 0, -1)[k:-k, k:-k]
     q = pts[k:-k, k:-k]
     seen = np.all(np.isfinite(n), axis=-1) & np.all(np.isfinite(q), axis=-1)
     if seen.sum() < 3:
         return 0.0
-    n[seen] /= np.linalg.norm(n[seen], axis=-1, keepdims=True) * np.where(n[seen][:, 2:3] < 0, -1.0, 1.0)
     mid = np.median(n[seen], axis=0)
     near = np.zeros(seen.shape, dtype=np.uint8)
     near[seen] = n[seen] @ (mid / np.linalg.norm(mid)) > np.cos(np.radians(max_turn_deg))

@@ -24,7 +24,7 @@ import numpy as np
 from perception.camera import DepthFrame, valid_depth
 from perception.heightmap import BinGrid
 from perception.measure import wrap_half_turn
-from perception.surface import surface_points
+from perception.surface import surface_normals, surface_points
 
 
 @dataclass(frozen=True)
@@ -100,19 +100,6 @@ def _step_edges(z: np.ndarray, step: float) -> np.ndarray:
     return edge
 
 
-def _normals(xyz: np.ndarray, k: int) -> np.ndarray:
-    """(3, H, W) unit surface normals pointing up, from point differences `k` pixels either
-    side (wide enough to average out depth noise); NaN near missing points."""
-    h, w = xyz.shape[1:]
-    n = np.full((3, h, w), np.nan, dtype=np.float32)
-    du = xyz[:, k:-k, 2 * k:] - xyz[:, k:-k, : -2 * k]
-    dv = xyz[:, 2 * k:, k:-k] - xyz[:, : -2 * k, k:-k]
-    n[:, k:-k, k:-k] = np.cross(du, dv, axis=0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        n /= np.linalg.norm(n, axis=0, keepdims=True) * np.where(n[2:3] < 0, -1.0, 1.0)
-    return n
-
-
 def _creases(n: np.ndarray, k: int, max_deg: float) -> np.ndarray:
     """Pixels whose normal differs by more than `max_deg` from the one `k` pixels away: the
     edge between two touching faces at the same height but different tilts (normals from
@@ -179,7 +166,7 @@ def detect_top_faces(frame: DepthFrame, grid: BinGrid, cfg: PickConfig = PickCon
     L, W, _ = grid.inner_size
     with np.errstate(invalid="ignore"):
         inside = (x > 0) & (x < L) & (y > 0) & (y < W) & (z > cfg.min_height_m)
-    normals = _normals(xyz, cfg.normal_px)
+    normals = surface_normals(xyz, cfg.normal_px)
     with np.errstate(invalid="ignore"):
         steep |= normals[2] < 1.0 / np.sqrt(1.0 + cfg.steep_slope**2)
     candidate = inside & ~steep & ~_step_edges(z, cfg.edge_step_m)

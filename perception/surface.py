@@ -95,6 +95,19 @@ def _steep_kernel(xyz, slope):  # pragma: no cover - compiled
 _MISSING = np.float32(1e3)  # stands in for missing heights inside the median filter
 
 
+def surface_normals(xyz: np.ndarray, k: int) -> np.ndarray:
+    """(3, H, W) unit surface normals pointing up, from point differences `k` pixels either
+    side (wide enough to average out depth noise); NaN near missing points."""
+    h, w = xyz.shape[1:]
+    n = np.full((3, h, w), np.nan, dtype=np.float32)
+    du = xyz[:, k:-k, 2 * k:] - xyz[:, k:-k, : -2 * k]
+    dv = xyz[:, 2 * k:, k:-k] - xyz[:, : -2 * k, k:-k]
+    n[:, k:-k, k:-k] = np.cross(du, dv, axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        n /= np.linalg.norm(n, axis=0, keepdims=True) * np.where(n[2:3] < 0, -1.0, 1.0)
+    return n
+
+
 def work_points(frame: DepthFrame, work: Pose) -> np.ndarray:
     """(3, H, W) float32 points (x, y, z planes) of the depth image in the `work` frame, NaN where missing."""
     depth = np.ascontiguousarray(frame.depth, dtype=np.float32)
