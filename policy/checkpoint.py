@@ -101,7 +101,7 @@ def load_weights(net: GOPTNetwork, tensors: dict[str, torch.Tensor], source: Pat
         raise InputError(
             f"checkpoint {source} does not match the network: "
             f"{len(missing)} missing, {len(unexpected)} unexpected tensors"
-            + (f" (e.g. {(missing or unexpected)[0]})" if missing or unexpected else "")
+            f" (e.g. {(missing or unexpected)[0]})"
         )
     for name, t in tensors.items():
         if t.shape != expected[name].shape:

@@ -229,12 +229,6 @@ def generate_ems(hm: np.ndarray, H: int, n_max: int):
 
 
 @njit(cache=True)
-def action_mask(hm: np.ndarray, H: int, ems: np.ndarray, n: int, l: int, w: int, h: int):
-    """Pairwise (2, N) mask and resting heights of an item for an EMS list (see `_mask`)."""
-    return _mask(compress(hm), H, ems, n, l, w, h)
-
-
-@njit(cache=True)
 def ems_and_mask(hm: np.ndarray, H: int, n_max: int, l: int, w: int, h: int):
     """The Placement Generator and the mask in one pass: (ems, n, mask, rest_z)."""
     blocks = compress(hm)

@@ -17,7 +17,7 @@ import torch
 from policy.checkpoint import load_policy_checkpoint
 from policy.errors import InputError
 from policy.network import GOPTNetwork
-from policy.observation import NORMALIZATIONS, Observation, item_rows, normalization_scales
+from policy.observation import NORMALIZATIONS, Observation, item_rows, normalization_scales, reindex_action
 
 DEFAULT_CHECKPOINT = Path(__file__).parent / "checkpoints" / "gopt_rs10.safetensors"
 
@@ -50,9 +50,8 @@ class GOPTPolicy:
 
     def select(self, obs: Observation) -> int:
         logits = self.logits(obs)
-        n = logits.shape[1]
         local = int(logits.flatten().argmax())
-        return (local // n) * obs.action_mask.shape[1] + local % n
+        return reindex_action(local, logits.shape[1], obs.action_mask.shape[1])
 
 
 def load_policy(checkpoint: str | Path | None = None) -> GOPTPolicy:

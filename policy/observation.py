@@ -101,6 +101,12 @@ def build_observation(
     )
 
 
+def reindex_action(action, n_from: int, n_to: int):
+    """The same (orientation, EMS) action over (2, n_to) instead of (2, n_from): between the
+    env's N slots and a batch padded to its own longest EMS list (ints, arrays or tensors)."""
+    return (action // n_from) * n_to + action % n_from
+
+
 def decode_action(obs: Observation, action: int) -> Placement:
     """The placement of `action`; ValueError if the mask rules it out (a caller bug)."""
     n_total = obs.action_mask.shape[1]

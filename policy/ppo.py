@@ -22,7 +22,7 @@ import torch
 
 from policy.env import BatchedPackingEnv
 from policy.network import GOPTNetwork, NetworkConfig, masked_entropy, masked_log_softmax
-from policy.observation import N_EMS
+from policy.observation import N_EMS, reindex_action
 
 OBS_KEYS = ("ems", "ems_mask", "item", "action_mask", "n_ems")
 
@@ -118,15 +118,6 @@ def batch_to_device(obs: dict[str, np.ndarray | torch.Tensor], device: torch.dev
     }
 
 
-def env_to_local(action: torch.Tensor, n_env: int, n_local: int) -> torch.Tensor:
-    """Env action (orientation * N + ems) -> index into (2, n_local) flattened logits."""
-    return (action // n_env) * n_local + action % n_env
-
-
-def local_to_env(action: torch.Tensor, n_local: int, n_env: int) -> torch.Tensor:
-    return (action // n_local) * n_env + action % n_local
-
-
 def gae(
     rewards: torch.Tensor, values: torch.Tensor, dones: torch.Tensor, next_value: torch.Tensor, gamma: float, lam: float
 ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -192,7 +183,7 @@ class PPOTrainer:
             logits, value = self.net(**x)
         logp = masked_log_softmax(logits.float())
         local = torch.multinomial(logp.exp(), 1, generator=self.torch_rng).squeeze(1)
-        self.actions[t, idx] = local_to_env(local, n, self.config.env.n_ems).cpu()
+        self.actions[t, idx] = reindex_action(local, n, self.config.env.n_ems).cpu()
         self.logprobs[t, idx] = logp.gather(1, local[:, None]).squeeze(1).cpu()
         self.values[t, idx] = value.float().cpu()
 
@@ -263,7 +254,7 @@ class PPOTrainer:
                 n = x["ems"].shape[1]
                 logits, value = self.net(**x)
                 logp_all = masked_log_softmax(logits)
-                local = env_to_local(b_actions[idx], N, n).to(self.device)
+                local = reindex_action(b_actions[idx], N, n).to(self.device)
                 new_logp = logp_all.gather(1, local[:, None]).squeeze(1)
                 entropy = masked_entropy(logp_all).mean()
                 log_ratio = new_logp - b_logprobs[idx].to(self.device)
@@ -334,7 +325,7 @@ def greedy_evaluate(net: GOPTNetwork, sequences: np.ndarray, env_config: EnvConf
         x = batch_to_device(obs, torch.device(device))
         logits, _ = net(**x)
         local = logits.flatten(1).argmax(1)
-        obs, _, done, info = env.step(local_to_env(local, x["ems"].shape[1], N).cpu().numpy())
+        obs, _, done, info = env.step(reindex_action(local, x["ems"].shape[1], N).cpu().numpy())
         first = done & np.isnan(util)
         util[first] = info["episode_utilization"][first]
         items[first] = info["episode_items"][first]

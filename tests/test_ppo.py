@@ -7,7 +7,8 @@ import torch
 from policy.benchmark import random_feasible_actions
 from policy.env import BatchedPackingEnv
 from policy.network import NetworkConfig
-from policy.ppo import EnvConfig, PPOConfig, PPOTrainer, TrainConfig, env_to_local, gae, greedy_evaluate, local_to_env
+from policy.observation import reindex_action
+from policy.ppo import EnvConfig, PPOConfig, PPOTrainer, TrainConfig, gae, greedy_evaluate
 
 TINY_TYPES = ((2, 3, 1), (3, 2, 2), (1, 2, 3), (2, 2, 2), (3, 3, 1), (1, 4, 2))
 
@@ -60,9 +61,9 @@ def test_gamma_one_lambda_one_gives_monte_carlo_returns():
 def test_action_index_round_trip():
     a = torch.arange(0, 2 * 80)
     a = a[(a % 80) < 13]  # only EMSs inside the padded length
-    local = env_to_local(a, 80, 13)
+    local = reindex_action(a, 80, 13)
     assert local.max() < 26
-    assert torch.equal(local_to_env(local, 13, 80), a)
+    assert torch.equal(reindex_action(local, 13, 80), a)
 
 
 @pytest.mark.parametrize("bucket", [True, False])
