@@ -35,7 +35,6 @@ from the known wall height.
 from __future__ import annotations
 
 from dataclasses import dataclass
-
 from typing import Sequence
 
 import cv2
@@ -220,9 +219,9 @@ class _View:
 def _view(frame: DepthFrame, grid: BinGrid, cfg: HeightmapConfig) -> _View:
     L, W, _ = grid.shape
     noise = 0.0
-    xyz, steep = surface_points(frame, grid.pose, cfg.median_px, cfg.steep_slope, cfg.median_max_change_m)
+    xyz, steep, raw_z = surface_points(frame, grid.pose, cfg.median_px, cfg.steep_slope, cfg.median_max_change_m)
     if cfg.level_on_rim:
-        frame, xyz, rim = level_to_rim(frame, grid.pose, grid.inner_size, xyz, steep)
+        frame, xyz, rim = level_to_rim(frame, grid.pose, grid.inner_size, xyz, steep, raw_z)
         noise = rim.sigma_m
     cam = grid.pose.inverse().apply(frame.pose.t)
     z_max = grid.inner_size[2] + cfg.max_above_rim_m
@@ -267,7 +266,7 @@ def build_heightmap(
     best = np.where(known, np.maximum(upper, measured), -np.inf)
     # a cell without points may hold more than its shadow explains (masked wall band,
     # missing pixels): it is at least as high as its seen neighbours too
-    near_seen = _fill_unseen(np.where(observed, best, -np.inf), observed, cfg.fill_iterations)
+    near_seen = _fill_unseen(best, observed, cfg.fill_iterations)
     heights = np.where(observed, best, np.fmax(np.where(known, best, np.nan), near_seen))
     heights = np.where(np.isnan(heights), grid.inner_size[2], heights)  # unseen, unexplained: full
     least = cfg.ceil_tolerance * grid.cell

@@ -25,6 +25,7 @@ import cv2
 import numpy as np
 
 from perception.camera import DepthFrame, Pose, pixel_rays, valid_depth
+from perception.fitting import min_area_rect, robust_sigma
 from perception.surface import surface_normals
 
 
@@ -126,11 +127,12 @@ def measure_box(frame: DepthFrame, tcp: Pose, cfg: MeasureConfig = MeasureConfig
     height = float(np.median(zc[zc > top - cfg.face_band_m]))
     # the band follows the depth noise: 3 robust sigmas of the face, at least face_band_m
     near = zc[np.abs(zc - height) < 5 * cfg.face_band_m]
-    band = max(cfg.face_band_m, 3 * 1.4826 * float(np.median(np.abs(near - np.median(near)))))
+    band = max(cfg.face_band_m, 3 * robust_sigma(near))
     height = float(np.median(zc[zc > height - band]))
     face = comp & (np.abs(z[roi] - height) < band)
-    if int(face.sum()) < cfg.min_face_px:
-        return BoxMeasurement(False, f"bottom face too small in the image ({int(face.sum())} px)")
+    face_px = int(face.sum())
+    if face_px < cfg.min_face_px:
+        return BoxMeasurement(False, f"bottom face too small in the image ({face_px} px)")
     contours, _ = cv2.findContours(face.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     cnt = max(contours, key=len).reshape(-1, 2)
     cu = cnt[:, 0] + x0
@@ -139,11 +141,7 @@ def measure_box(frame: DepthFrame, tcp: Pose, cfg: MeasureConfig = MeasureConfig
     s = (height - b) / slope_z[cv, cu]
     cam_pts = np.stack([u[cu] * s, v[cv] * s, s], axis=-1)
     xy = to_tcp.apply(cam_pts)[:, :2].astype(np.float32)
-    rect = cv2.minAreaRect(xy)
-    (cx, cy), corners = rect[0], cv2.boxPoints(rect)
-    e1, e2 = corners[1] - corners[0], corners[2] - corners[1]
-    if np.linalg.norm(e1) < np.linalg.norm(e2):
-        e1, e2 = e2, e1
+    center, e1, e2 = min_area_rect(xy)
     pitch = float(np.median(s)) / intr.fx
     return BoxMeasurement(
         ok=True,
@@ -152,6 +150,6 @@ def measure_box(frame: DepthFrame, tcp: Pose, cfg: MeasureConfig = MeasureConfig
         width=float(np.linalg.norm(e2)) + pitch / 2,
         height=height,
         yaw=wrap_half_turn(float(np.arctan2(e1[1], e1[0]))),
-        offset=np.array([cx, cy], dtype=np.float64),
-        face_px=int(face.sum()),
+        offset=center,
+        face_px=face_px,
     )

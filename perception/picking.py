@@ -22,6 +22,7 @@ import cv2
 import numpy as np
 
 from perception.camera import DepthFrame, valid_depth
+from perception.fitting import min_area_rect, robust_sigma, slope_normal
 from perception.heightmap import BinGrid
 from perception.measure import wrap_half_turn
 from perception.surface import surface_normals, surface_points
@@ -87,17 +88,21 @@ class PickResult:
     faces: list[TopFace] = field(default_factory=list)
 
 
+def _both_ends(along_rows: np.ndarray, along_cols: np.ndarray, k: int) -> np.ndarray:
+    """(H, W) mask of both pixels of every flagged pair `k` apart: `along_rows` (H, W - k)
+    flags pairs in a row, `along_cols` (H - k, W) pairs in a column."""
+    mark = np.zeros((along_rows.shape[0], along_cols.shape[1]), dtype=bool)
+    mark[:, k:] |= along_rows
+    mark[:, :-k] |= along_rows
+    mark[k:, :] |= along_cols
+    mark[:-k, :] |= along_cols
+    return mark
+
+
 def _step_edges(z: np.ndarray, step: float) -> np.ndarray:
     """Pixels with a 4-neighbour more than `step` higher or lower."""
-    edge = np.zeros(z.shape, dtype=bool)
     with np.errstate(invalid="ignore"):
-        dz = np.abs(np.diff(z, axis=1)) > step
-        edge[:, 1:] |= dz
-        edge[:, :-1] |= dz
-        dz = np.abs(np.diff(z, axis=0)) > step
-        edge[1:, :] |= dz
-        edge[:-1, :] |= dz
-    return edge
+        return _both_ends(np.abs(np.diff(z, axis=1)) > step, np.abs(np.diff(z, axis=0)) > step, 1)
 
 
 def _creases(n: np.ndarray, k: int, max_deg: float) -> np.ndarray:
@@ -105,15 +110,9 @@ def _creases(n: np.ndarray, k: int, max_deg: float) -> np.ndarray:
     edge between two touching faces at the same height but different tilts (normals from
     `k`-pixel differences turn gradually across an edge, so neighbours differ little)."""
     cos = np.cos(np.radians(max_deg))
-    crease = np.zeros(n.shape[1:], dtype=bool)
     with np.errstate(invalid="ignore"):
-        c = np.sum(n[:, :, k:] * n[:, :, :-k], axis=0) < cos
-        crease[:, k:] |= c
-        crease[:, :-k] |= c
-        c = np.sum(n[:, k:, :] * n[:, :-k, :], axis=0) < cos
-        crease[k:, :] |= c
-        crease[:-k, :] |= c
-    return crease
+        return _both_ends(np.sum(n[:, :, k:] * n[:, :, :-k], axis=0) < cos,
+                          np.sum(n[:, k:, :] * n[:, :-k, :], axis=0) < cos, k)
 
 
 def _plane(pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -130,21 +129,15 @@ def _fit_face(pts: np.ndarray, cfg: PickConfig) -> TopFace:
     c, ab = _plane(pts)
     for _ in range(2):
         res = pts[:, 2] - c[2] - (pts[:, :2] - c[:2]) @ ab
-        mad = 1.4826 * float(np.median(np.abs(res - np.median(res))))
+        mad = robust_sigma(res)
         keep = np.abs(res) < max(3.0 * mad, cfg.plane_band_m)
         if keep.sum() < 3:
             break
         pts = pts[keep]
         c, ab = _plane(pts)
     res = pts[:, 2] - c[2] - (pts[:, :2] - c[:2]) @ ab
-    a, b = ab
-    normal = np.array([-a, -b, 1.0]) / np.sqrt(a * a + b * b + 1.0)
-    rect = cv2.minAreaRect(pts[:, :2].astype(np.float32))
-    corners = cv2.boxPoints(rect)
-    e1, e2 = corners[1] - corners[0], corners[2] - corners[1]
-    if np.linalg.norm(e1) < np.linalg.norm(e2):
-        e1, e2 = e2, e1
-    center_xy = np.array(rect[0], dtype=np.float64)
+    normal = slope_normal(*ab)
+    center_xy, e1, e2 = min_area_rect(pts[:, :2].astype(np.float32))
     face = TopFace(
         center=c,  # on the plane, then moved to the rectangle's centre
         normal=normal,
@@ -161,7 +154,7 @@ def _fit_face(pts: np.ndarray, cfg: PickConfig) -> TopFace:
 
 def detect_top_faces(frame: DepthFrame, grid: BinGrid, cfg: PickConfig = PickConfig()) -> tuple[list[TopFace], np.ndarray]:
     """Candidate top faces (bin frame), highest first, and every seen point (N, 3)."""
-    xyz, steep = surface_points(frame, grid.pose, cfg.median_px, cfg.steep_slope)
+    xyz, steep, _ = surface_points(frame, grid.pose, cfg.median_px, cfg.steep_slope)
     x, y, z = xyz
     L, W, _ = grid.inner_size
     with np.errstate(invalid="ignore"):
@@ -271,10 +264,11 @@ def choose_pick(frame: DepthFrame, grid: BinGrid, cfg: PickConfig = PickConfig()
             if point is not None:
                 R = grid.pose.R
                 axis = R @ np.array([np.cos(face.yaw), np.sin(face.yaw), 0.0])
+                normal = R @ face.normal
                 target = PickTarget(
                     position=grid.pose.apply(point),
-                    normal=R @ face.normal,
-                    approach=-(R @ face.normal),
+                    normal=normal,
+                    approach=-normal,
                     yaw=wrap_half_turn(float(np.arctan2(axis[1], axis[0]))),
                     face=face,
                 )

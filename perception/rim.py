@@ -19,7 +19,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from perception.camera import DepthFrame, Pose
-from perception.surface import work_points
+from perception.fitting import robust_sigma, slope_normal
 
 
 @dataclass(frozen=True)
@@ -55,22 +55,22 @@ def fit_rim(xyz: np.ndarray, steep: np.ndarray, raw_z: np.ndarray, inner_size: t
     """Plane z = a x + b y + c of the rim top in the work frame (inner bottom corner), from
     a frame's filtered points and steepness mask (`surface_points`) and its unfiltered
     heights (`raw_z`, for the noise)."""
-    raw = raw_z
     x, y, z = xyz
     L, W, H = inner_size
     o = cfg.outside_m
     with np.errstate(invalid="ignore"):
         outside = (x < -o) | (x > L + o) | (y < -o) | (y > W + o)
         rim = outside & ~steep & (np.abs(z - H) < cfg.band_m)
-    if int(rim.sum()) < cfg.min_points:
-        return RimFit(False, int(rim.sum()))
+    count = int(rim.sum())
+    if count < cfg.min_points:
+        return RimFit(False, count)
     xy = np.column_stack([x[rim], y[rim]]).astype(np.float64) - [L / 2, W / 2]
-    h, h_raw = z[rim].astype(np.float64), raw[rim].astype(np.float64)
+    h, h_raw = z[rim].astype(np.float64), raw_z[rim].astype(np.float64)
     keep = np.ones(len(h), dtype=bool)
     for _ in range(2):
         coef = _plane(xy[keep], h[keep])
         r = h - xy @ coef[:2] - coef[2]
-        sigma = 1.4826 * float(np.median(np.abs(r[keep] - np.median(r[keep]))))
+        sigma = robust_sigma(r[keep])
         keep = np.abs(r) <= max(cfg.reject_sigmas * sigma, 1e-4)
     coef = _plane(xy[keep], h[keep])
     r = (h_raw - xy @ coef[:2] - coef[2])[keep]
@@ -83,7 +83,7 @@ def _correction(fit_coef: tuple[float, float, float], inner_size: tuple[float, f
     bin centre."""
     a, b, c = fit_coef
     L, W, H = inner_size
-    n = np.array([-a, -b, 1.0]) / np.sqrt(a * a + b * b + 1.0)
+    n = slope_normal(a, b)
     axis = np.cross(n, [0.0, 0.0, 1.0])
     s, cos = np.linalg.norm(axis), n[2]
     if s < 1e-12:
@@ -97,11 +97,13 @@ def _correction(fit_coef: tuple[float, float, float], inner_size: tuple[float, f
 
 
 def level_to_rim(frame: DepthFrame, work: Pose, inner_size: tuple[float, float, float], xyz: np.ndarray,
-                 steep: np.ndarray, cfg: RimConfig = RimConfig()) -> tuple[DepthFrame, np.ndarray, RimFit]:
+                 steep: np.ndarray, raw_z: np.ndarray,
+                 cfg: RimConfig = RimConfig()) -> tuple[DepthFrame, np.ndarray, RimFit]:
     """The frame with its pose corrected so that the bin's rim is where the bin says it is,
-    and its work-frame points `xyz` (from `surface_points`) moved the same way; the
-    steepness mask stays valid (the correction is a fraction of a degree)."""
-    fit = fit_rim(xyz, steep, work_points(frame, work)[2], inner_size, cfg)
+    and its work-frame points `xyz` (from `surface_points`, with its unfiltered heights
+    `raw_z`) moved the same way; the steepness mask stays valid (the correction is a
+    fraction of a degree)."""
+    fit = fit_rim(xyz, steep, raw_z, inner_size, cfg)
     if not fit.ok:
         return frame, xyz, fit
     fix = _correction((*fit.slope, inner_size[2] + fit.offset_m), inner_size)

@@ -118,10 +118,11 @@ def work_points(frame: DepthFrame, work: Pose) -> np.ndarray:
 
 def surface_points(
     frame: DepthFrame, work: Pose, median_px: int, steep_slope: float, median_max_change: float = 0.01
-) -> tuple[np.ndarray, np.ndarray]:
-    """(3, H, W) float32 points (x, y, z planes) in the `work` frame (NaN where missing) and the (H, W)
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(3, H, W) float32 points (x, y, z planes) in the `work` frame (NaN where missing), the (H, W)
     mask of points on surfaces steeper than `steep_slope` (sides of boxes, walls),
-    judged on the filtered heights so that depth noise does not look like slope.
+    judged on the filtered heights so that depth noise does not look like slope, and
+    the (H, W) unfiltered heights (the depth noise, for the rim fit).
 
     With `median_px` (3 or 5) the heights (work-frame z) are median-filtered, not the
     depths: a filtered depth would move a point along its ray onto another surface
@@ -130,7 +131,8 @@ def surface_points(
     sits on a step (an edge, a corner) and keeps its own height: the filter removes
     noise, it does not move edges."""
     xyz = work_points(frame, work)
+    raw_z = xyz[2].copy()
     if median_px:
         zf = cv2.medianBlur(_with_sentinel(xyz[2], _MISSING), median_px)
         _accept_filtered(xyz[2], zf, np.float32(median_max_change))
-    return xyz, _steep_kernel(xyz, np.float32(steep_slope))
+    return xyz, _steep_kernel(xyz, np.float32(steep_slope)), raw_z

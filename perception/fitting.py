@@ -1,0 +1,28 @@
+"""Small fitting helpers shared by the rim calibration, pick detection and box measurement."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+
+def robust_sigma(r: np.ndarray) -> float:
+    """Standard deviation estimated from the median absolute deviation: outliers
+    (points of another surface) do not inflate it."""
+    return 1.4826 * float(np.median(np.abs(r - np.median(r))))
+
+
+def slope_normal(a: float, b: float) -> np.ndarray:
+    """Unit upward normal of the plane z = a x + b y + c."""
+    return np.array([-a, -b, 1.0]) / np.sqrt(a * a + b * b + 1.0)
+
+
+def min_area_rect(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Centre (2,), long side and short side (2,) vectors of the minimum-area rectangle
+    (cv2.minAreaRect) around float32 points (N, 2)."""
+    rect = cv2.minAreaRect(xy)
+    corners = cv2.boxPoints(rect)
+    e1, e2 = corners[1] - corners[0], corners[2] - corners[1]
+    if np.linalg.norm(e1) < np.linalg.norm(e2):
+        e1, e2 = e2, e1
+    return np.array(rect[0], dtype=np.float64), e1, e2
