@@ -51,6 +51,13 @@ MONITOR_EVERY = 5  # physics steps between suction-load and contact-force checks
 UNWRAP_MARGIN = np.pi / 2  # rad a transfer leaves a joint from its range limit
 
 
+def footprint_extent_xy(footprint: tuple[float, float], yaw: float) -> np.ndarray:
+    """World-axis extent of a (length, width) footprint turned by `yaw`."""
+    c, s = abs(np.cos(yaw)), abs(np.sin(yaw))
+    l, w = footprint
+    return np.array([l * c + w * s, l * s + w * c])
+
+
 @dataclass(frozen=True)
 class TrueBox:
     """Ground truth for one box. `size` is along the box frame's axes."""
@@ -78,9 +85,7 @@ class TrueBox:
     @property
     def extent_xy(self) -> np.ndarray:
         """World-axis footprint of the box seen from above (its yaw taken into account)."""
-        c, s = abs(np.cos(self.yaw)), abs(np.sin(self.yaw))
-        l, w = self.footprint
-        return np.array([l * c + w * s, l * s + w * c])
+        return footprint_extent_xy(self.footprint, self.yaw)
 
     @property
     def top_center(self) -> np.ndarray:
@@ -258,12 +263,12 @@ class Cell:
         rot = rot.reshape(3, 3)
         a1, a2 = [rot[:, k] for k in range(3) if k != box.up_axis]
         half = np.maximum(np.array(box.footprint) / 2 - 0.01, 0.0)
-        r = self.suction.lip_radius
-        top, bottom = box.top_center, box.pos - box.up * box.height / 2
+        r, up = self.suction.lip_radius, box.up
+        top, bottom = box.pos + up * box.height / 2, box.pos - up * box.height / 2
         cup = [top + du * a1 + dv * a2 for du, dv in ((0, 0), (r, 0), (-r, 0), (0, r), (0, -r))]
         face = [top + u * half[0] * a1 + v * half[1] * a2 for u in (-1, 0, 1) for v in (-1, 0, 1)]
         low = [bottom + u * half[0] * a1 + v * half[1] * a2 for u in (-1, 1) for v in (-1, 1)]
-        blocked = [self._blocked(box, p, box.up) for p in cup]  # along the cup's approach
+        blocked = [self._blocked(box, p, up) for p in cup]  # along the cup's approach
         blocked += [self._blocked(box, p, np.array([0.0, 0.0, 1.0])) for p in face + low]
         return any(blocked[: len(cup)]), sum(blocked[len(cup) :])
 
@@ -623,9 +628,7 @@ class Cell:
 
     def _check_target(self, target: np.ndarray, yaw: float, grasp: Grasp) -> None:
         frame = self.packing_bin_frame()
-        l, w = grasp.footprint
-        c, s = abs(np.cos(yaw)), abs(np.sin(yaw))
-        half = 0.5 * np.array([l * c + w * s, l * s + w * c])  # as TrueBox.extent_xy
+        half = 0.5 * footprint_extent_xy(grasp.footprint, yaw)
         lo, hi = frame.origin[:2] + half - 1e-3, frame.origin[:2] + frame.inner_size[:2] - half + 1e-3
         if np.any(target[:2] < lo) or np.any(target[:2] > hi) or target[2] < frame.origin[2] - 1e-3:
             raise InputError(f"placement target {np.round(target, 3).tolist()} puts the box outside the packing bin")

@@ -17,6 +17,7 @@ from policy.observation import build_observation
 from policy.ppo import PPOTrainer, batch_to_device
 from policy.training import RunOptions, TrainingRun
 from test_ppo import one_thread, tiny_config  # noqa: F401 (one_thread: autouse fixture)
+from cli_helpers import rejection_line
 
 
 def weights_equal(a: torch.nn.Module, b: torch.nn.Module) -> bool:
@@ -146,9 +147,7 @@ def test_bad_training_state_exits_2_with_one_line(tmp_path, policy_file, capsys)
         out.mkdir()
         (out / "state.safetensors").write_bytes(content)
         rc = main(["train", "--out", str(out), "--total-steps", "64", "--no-progress"])
-        err = capsys.readouterr().err
-        assert rc == 2, name
-        assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+        rejection_line(rc, capsys.readouterr().err, name)
 
 
 def test_resume_flag_without_a_run_exits_2(tmp_path, capsys):
@@ -159,9 +158,7 @@ def test_resume_flag_without_a_run_exits_2(tmp_path, capsys):
 def test_bad_policy_checkpoints_exit_2_with_one_line_via_eval(tmp_path, policy_file, capsys):
     for name, path in bad_checkpoints(tmp_path, policy_file).items():
         rc = main(["eval", "--policy", "gopt", "--checkpoint", str(path), "--instances", "1"])
-        err = capsys.readouterr().err
-        assert rc == 2, name
-        assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, (name, err)
+        rejection_line(rc, capsys.readouterr().err, name)
 
 
 def test_train_cli_with_config_file_writes_run_and_best(tmp_path, capsys):

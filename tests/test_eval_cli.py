@@ -6,6 +6,7 @@ import sys
 
 import numpy as np
 import pytest
+from cli_helpers import rejection_line
 
 
 def gopt_cell(*args, cwd=None):
@@ -54,10 +55,7 @@ def test_bad_input(bad_files, args, message):
     if "--policy" not in args:
         args = ["--policy", "bestfit", *args]
     r = gopt_cell("eval", *args)
-    assert r.returncode == 2
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and "Traceback" not in r.stderr
-    assert message in lines[0]
+    assert message in rejection_line(r.returncode, r.stderr)
 
 
 def test_bench_unknown_subject():

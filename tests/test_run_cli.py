@@ -6,6 +6,7 @@ from __future__ import annotations
 import pytest
 
 from cell.cli import main
+from cli_helpers import rejection_line
 
 EARLIER = b'{"episode": 0, "key": "abc", "seed": 0}\n'
 
@@ -24,11 +25,7 @@ def _rejected(argv, capsys):
         rc = main(argv)
     except SystemExit as exc:  # argparse's own errors
         rc = exc.code
-    err = capsys.readouterr().err
-    assert rc == 2, err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and "Traceback" not in err, err
-    return lines[0]
+    return rejection_line(rc, capsys.readouterr().err)
 
 
 def _untouched(out):
