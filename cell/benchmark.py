@@ -1,6 +1,6 @@
 """`bench_cell(args)`: real-time factor of the cell over full pick-and-place cycles.
 
-Headless, one core, the seeded 30+ box pile in the scene, ideal sensing (`cell.ideal`):
+Headless, one core, the seeded 30+ box pile (>= one packing-bin volume) in the scene, ideal sensing (`cell.ideal`):
 simulated seconds per wall-clock second spent in the cell (IK + physics, failed picks
 included) over `cycles` pick -> station -> place cycles. The ideal-sensing chooser and
 packer are test scaffolding, not the cell; the factor with them is reported too.
@@ -41,6 +41,11 @@ def bench_cell(args: Any) -> dict:
         "realtime_factor": round(sim / cell_wall, 2),
         "realtime_factor_with_planner": round(sim / wall, 2),
         "cycle_sim_s": round(sim / cycles, 2),
+        # simulated seconds of a cycle's parts: pick (to above the pile, down, seal, lift out),
+        # place (to the packing bin, down, release, retreat); the rest is the station stop
+        "pick_sim_s": round(float(np.mean([c.pick.duration_s for c in cycles_done])), 2),
+        "place_sim_s": round(float(np.mean([c.place.duration_s for c in cycles_done])), 2),
+        "pile_volume_bins": round(sum(b.volume for b in cell.boxes_spec) / float(np.prod(config.bins.packing.inner_size)), 3),
         "build_wall_s": round(build_s, 2),
         "failed_picks": len(cycles_done[-1].failed_picks),
         "placement_error_mm_mean": round(float(np.mean([c.position_error for c in cycles_done])) * 1e3, 3),

@@ -19,7 +19,7 @@ import contextlib
 import math
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -35,14 +35,14 @@ from cell.records import EpisodeRecord, Failure, Stat
 from cell.sim import Cell, Grasp, TrueBox
 from cell.video import EpisodeRecorder, VideoOutput, VideoSettings
 from perception.camera import DepthFrame, Pose
-from perception.heightmap import BinGrid, build_heightmap
+from perception.heightmap import BinGrid, build_heightmap, close_gaps
 from perception.measure import BoxMeasurement, measure_box
 from perception.noise import SensorNoise, noise_profile
 from perception.picking import choose_pick
 from policy.observation import Observation, Placement, build_observation, decode_action
 from policy.registry import make_policy
 
-PICK_ATTEMPTS = 3  # faces tried when the cup does not seal, before the pile counts as unpickable
+PICK_ATTEMPTS = 5  # faces tried when the cup does not seal, before the pile counts as unpickable
 RETRY_DISTANCE_M = 0.03  # a retry picks at least this far from a point that did not seal
 CELL_TOL = 1e-6  # metres -> cells rounds up; only float noise on an exact multiple is forgiven
 # the ways an episode ends as planned; stopping because perception cannot go on
@@ -86,6 +86,15 @@ class Plan:
     decision_ms: float
 
 
+@dataclass(frozen=True)
+class Picked:
+    """Where the box in hand was picked: to put it back there, and to leave its face out after."""
+
+    point: np.ndarray  # world, the cup's point on the face
+    tool_yaw: float
+    face: tuple[np.ndarray, float]  # (face point, radius) covering the face in plan view
+
+
 class Episode:
     """The state of one running episode: the cell, its sensors, the policy and the log."""
 
@@ -105,6 +114,9 @@ class Episode:
         src_origin = np.array([*(np.array(src.center_xy) - np.array(src.inner_size[:2]) / 2),
                                bins.table_height + src.floor_thickness])
         self.source_grid = BinGrid(Pose(np.eye(3), src_origin), src.inner_size, bins.grid_cell)
+        # the rim band perception registers each frame on is that bin's own wall
+        self.pick_config = replace(self.perception.picking, rim_wall_m=src.wall_thickness)
+        self.heightmap_config = replace(self.perception.heightmap, rim_wall_m=bins.packing.wall_thickness)
         self.bin_size = self.frame.grid
         # the first decision compiles/loads the Placement Generator's kernels: not a decision time
         warm = build_observation(np.zeros(self.bin_size[:2], np.int32), self.bin_size, (1, 1, 1))
@@ -114,41 +126,74 @@ class Episode:
         self.failures: list[Failure] = []
         self.recorder: EpisodeRecorder | None = None
         self.pick_load: dict[str, float] = {}  # peak cup load lifting the item in hand out of the pile
+        self.lost: set[int] = set()  # boxes found in neither bin (judged after every item)
 
     # ------------------------------------------------------------------ sensing
     def look(self, camera: str) -> DepthFrame:
         c = getattr(self.cell_config.cameras, camera)
         return self.noise.frame(self.cameras.render(self.cell.data, camera, c.width, c.height))
 
-    def pick(self) -> tuple[int | None, str]:
-        """Pick the box perception chooses; (held box or None, why the episode ends)."""
-        failed: list[np.ndarray] = []  # suction points where the cup did not seal: try elsewhere
+    def look_into_packing_bin(self) -> list[DepthFrame]:
+        """A frame from each packing-bin camera (`cameras.packing_views`), fused by the heightmap."""
+        return [self.look(name) for name in self.cell_config.cameras.packing_views]
 
-        def pickable(point: np.ndarray) -> bool:  # not where the cup failed, and within the arm's reach
-            return all(np.linalg.norm(point[:2] - p[:2]) > RETRY_DISTANCE_M for p in failed) and self.cell.can_reach(point, 0.0)
+    def pick_and_measure(self) -> tuple[int | None, BoxMeasurement | None, str]:
+        """Pick a box and measure it at the station: (held box, its measurement, "") or
+        (None, None, why the episode ends). A box hanging too askew on the cup to be measured
+        is put back where it was and another face is tried, as a re-grasp."""
+        # (point, radius) where a pick failed: a face that did not seal is tried elsewhere on
+        # it, a box stuck in the pile, out of the wrist's reach or put back is left out as a whole
+        failed: list[tuple[np.ndarray, float]] = []
+        for _ in range(PICK_ATTEMPTS):
+            box, picked, why = self.pick(failed)
+            if box is None:
+                return None, None, why
+            m = self.measure()
+            if m.ok:
+                return box, m, ""
+            failure = self.cell.put_back(picked.point, picked.tool_yaw)
+            if failure:
+                self.failures.append(Failure(len(self.items), "ik", f"put back: {failure}"))
+                return None, None, "failure"
+            self.cell.park()
+            failed.append(picked.face)
+            why = f"unmeasurable: {m.reason}"
+        return None, None, why
+
+    def pick(self, failed: list[tuple[np.ndarray, float]]) -> tuple[int | None, Picked | None, str]:
+        """Pick the box perception chooses, avoiding `failed` (extended here with the faces that
+        failed); (held box, where, "") or (None, None, why the episode ends)."""
+
+        def pickable(point: np.ndarray) -> bool:  # not where a pick failed, and within the arm's reach
+            return all(np.linalg.norm(point[:2] - p[:2]) > r for p, r in failed) and self.cell.can_reach(point, 0.0)
 
         why = ""
         for _ in range(PICK_ATTEMPTS):
-            result = choose_pick(self.look("source"), self.source_grid, self.perception.picking, reachable=pickable)
+            result = choose_pick(self.look("source"), self.source_grid, self.pick_config, reachable=pickable)
             if not result.ok:
-                return None, "source_empty" if not result.faces else f"unpickable: {result.reason}"
+                return None, None, "source_empty" if not result.faces else f"unpickable: {result.reason}"
             target, err = result.target, self.noise.pick()
             point = target.position + [err.dx, err.dy, 0.0]
-            if not self.cell.can_reach(point, target.yaw + err.dyaw, -target.approach):
-                failed.append(target.position)  # a tilted face whose normal the wrist cannot follow
-                why = f"the arm cannot approach the face at {np.round(point, 3).tolist()} along its normal"
+            axis = self.cell.approach(point, target.yaw + err.dyaw, -target.approach)
+            whole_face = RETRY_DISTANCE_M + max(target.face.length, target.face.width) / 2
+            if axis is None:
+                failed.append((target.position, whole_face))  # a tilted face whose normal the wrist cannot follow
+                why = f"the arm cannot approach the face at {np.round(point, 3).tolist()} close enough to its normal"
                 continue
-            outcome = self.cell.pick(-1, point, target.yaw + err.dyaw, normal=-target.approach)
+            outcome = self.cell.pick(-1, point, target.yaw + err.dyaw, normal=axis)
             if outcome.ok:
                 self.pick_load = {"pull_n": round(outcome.max_pull, 3), "moment_nm": round(outcome.max_moment, 3)}
-                return outcome.box, ""
-            if outcome.failure in ("ik", "drop"):
+                return outcome.box, Picked(point, target.yaw + err.dyaw, (target.position, whole_face)), ""
+            # out of reach on the way down (nothing in the cup) is a face to leave out, like a
+            # stuck box; out of reach with the box in the cup, or a drop, fails the episode
+            if outcome.failure == "drop" or (outcome.failure == "ik" and outcome.box is not None):
                 kind = OUTCOME_KINDS[outcome.failure]
                 self.failures.append(Failure(len(self.items), kind, f"pick: {outcome.detail}"))
-                return None, "failure"
-            failed.append(target.position)
+                return None, None, "failure"
+            failed.append((target.position, whole_face if outcome.failure in ("stuck", "ik") else RETRY_DISTANCE_M))
             why = outcome.detail
-        return None, f"unpickable: {why}"
+            self.cell.park()
+        return None, None, f"unpickable: {why}"
 
     def measure(self) -> BoxMeasurement:
         self.cell.present_at_station()
@@ -182,26 +227,34 @@ class Episode:
             f"seed {self.cfg.seed}  item {item + 1}  buffer {self.cfg.buffer_cm:g} cm  noise {self.cfg.noise}",
             f"packed {len(self.placed)}  utilization {100 * uti:.1f}%", f"failures: {kinds}")
 
+    def judge_lost(self, item: int) -> bool:
+        """A box that left the source bin other than in the cup (lifted along with the picked
+        box and shaken off, or pushed over the rim) and lies in neither bin is a dropped box."""
+        lost = {b.index for b in self.cell.true_boxes() if b.location == "elsewhere"} - self.lost
+        self.lost |= lost
+        if lost and not any(f.item == item and f.kind == "dropped" for f in self.failures):  # not the cup's own drop
+            self.failures += [Failure(item, "dropped", f"box {i} left the source bin without the cup and fell outside the bins")
+                              for i in sorted(lost)]
+        return bool(lost)
+
     # ------------------------------------------------------------------ one item
     def step(self, item: int) -> str | None:
         """Handle one item; the reason the episode ends, or None to go on."""
-        box, why = self.pick()
+        box, m, why = self.pick_and_measure()
         if box is None:
             return why
-        m = self.measure()
         truth_in_hand = self.cell.true_box(box)
-        if not m.ok:  # the cell cannot go on without knowing the box: it stops, box in hand
-            return f"unmeasurable: {m.reason}"
-        packing = self.look("packing")
-        hm = build_heightmap(packing, self.grid, self.perception.heightmap)
+        packing = self.look_into_packing_bin()
+        hm = build_heightmap(packing, self.grid, self.heightmap_config)
         if not hm.ok:
             return f"no_heightmap: {hm.reason}"
         hm_err = np.abs(hm.heightmap * self.frame.cell - true_heightmap(self.cell.true_boxes(), self.frame))
+        planned_on = close_gaps(hm.heightmap, self.heightmap_config.close_gaps_cells, self.bin_size[2])
         cells = self.item_cells(m)
-        obs, plan = self.plan(hm.heightmap, cells)
+        obs, plan = self.plan(planned_on, cells)
         if self.recorder is not None:
             chosen = None if plan is None else (plan.placement.x, plan.placement.y, plan.placement.l, plan.placement.w)
-            self.recorder.set_plan(packing.depth, hm.heightmap, self.bin_size[2], obs.ems_raw[: obs.n_ems], chosen)
+            self.recorder.set_plan(packing[0].depth, planned_on, self.bin_size[2], obs.ems_raw[: obs.n_ems], chosen)
         if plan is None:
             return "no_fit"
         before = {j: self.cell.true_box(j).pos.copy() for j in self.placed}
@@ -258,6 +311,7 @@ class Episode:
             wall_s=round(wall_s, 3), setup_s=round(setup_s, 3), sim_s=round(float(self.cell.data.time), 4),
             planned_utilization=round(planned_cells / float(np.prod(self.bin_size)), 6),
             discretization_loss=round(float(loss), 6),
+            boxes_lost=sum(b.location == "elsewhere" for b in self.cell.true_boxes()),
             end_reason=reason, end_detail=detail[:MAX_DETAIL],
             decision_ms=round(float(np.mean([it["decision_ms"] for it in packed])), 3) if packed else None,
             items=packed,
@@ -279,6 +333,8 @@ def run_episode(cell_config: CellConfig, cfg: EpisodeConfig, video: VideoOutput 
             for item in range(limit):
                 ep.show_status(item)
                 reason = ep.step(item)
+                if ep.judge_lost(item) and reason is None:
+                    reason = "failure"
                 if reason is not None:
                     end = reason
                     break

@@ -75,6 +75,7 @@ class EpisodeRecord:
     key: str = ""  # identity of (cell config, episode config): what a resumed sweep skips
     planned_utilization: float = 0.0  # what the plan believed it packed (measured dims)
     discretization_loss: float = 0.0  # bin fraction lost rounding inflated footprints up to cells
+    boxes_lost: int = 0  # boxes that ended in neither bin (fell off the heap over the source rim, dropped)
     # max_items | source_empty | no_fit | failure | unpickable | unmeasurable | no_heightmap | error
     end_reason: str = ""
     end_detail: str = ""  # what perception or the cell said, for the reasons that need it

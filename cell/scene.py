@@ -24,7 +24,7 @@ import numpy as np
 from dm_control import mjcf
 
 from cell.boxes import BoxSpec
-from cell.config import ASSETS_DIR, CAMERAS, BinConfig, CameraConfig, CellConfig
+from cell.config import ASSETS_DIR, BinConfig, CameraConfig, CellConfig
 from policy.errors import InputError
 
 STATIC, BOX, ROBOT = 1, 2, 4
@@ -45,7 +45,7 @@ class SceneNames:
     welds: tuple[str, ...]
     packing_bin_geoms: tuple[str, ...]
     source_bin_geoms: tuple[str, ...]
-    cameras: tuple[str, ...]  # "packing", "source", "station", "overview"
+    cameras: tuple[str, ...]  # every camera of CamerasConfig: "packing", "packing_left", ..., "overview"
 
 
 def camera_xyaxes(cam: CameraConfig) -> np.ndarray:
@@ -139,8 +139,7 @@ def _add_box(arena: mjcf.RootElement, i: int, box: BoxSpec, config: CellConfig, 
 
 def _add_cameras(arena: mjcf.RootElement, config: CellConfig) -> list[str]:
     names = []
-    for name in CAMERAS:
-        cam: CameraConfig = getattr(config.cameras, name)
+    for name, cam in config.cameras.named().items():
         arena.worldbody.add(
             "camera", name=name, pos=cam.pos, xyaxes=camera_xyaxes(cam), fovy=cam.fovy_deg,
             resolution=(cam.width, cam.height),
@@ -176,7 +175,7 @@ def compose(config: CellConfig, boxes: Sequence[BoxSpec] | None) -> tuple[mjcf.R
     arena.statistic.center = (0.0, 0.0, 0.75)
     arena.visual.map.znear = 0.003  # fractions of the pinned extent: near 7.5 mm, far 10 m
     arena.visual.map.zfar = 4.0
-    cams = [getattr(config.cameras, n) for n in CAMERAS]
+    cams = list(config.cameras.named().values())
     offscreen = getattr(arena.visual, "global")  # `global` is a Python keyword
     offscreen.offwidth = max(640, *(c.width for c in cams))
     offscreen.offheight = max(480, *(c.height for c in cams))

@@ -47,8 +47,15 @@ from cell.suction import Suction
 from policy.errors import InputError
 
 REST_SPEED = 0.001  # m/s: a box is at rest below this
+REST_WATCH_S = 1.0  # a released box must be at rest within this ...
+REST_WINDOW_S = 0.1  # ... and counts as at rest once it stayed below REST_SPEED this long
 MONITOR_EVERY = 5  # physics steps between suction-load and contact-force checks
 UNWRAP_MARGIN = np.pi / 2  # rad a transfer leaves a joint from its range limit
+SET_DOWN_LOAD = 0.5  # a box being put down rests on the pile once contacts carry this share of its weight
+# a cup axis up to this far from the face normal still seals (SuctionConfig.max_tilt_deg is
+# 12): the approach turns towards vertical in these steps when the wrist cannot follow the normal
+APPROACH_TILT_TOLERANCE_DEG = 8.0
+APPROACH_TILT_STEP_DEG = 4.0
 
 
 def footprint_extent_xy(footprint: tuple[float, float], yaw: float) -> np.ndarray:
@@ -342,9 +349,12 @@ class Cell:
         above = TcpPose(np.array([point[0], point[1], self.transfer_z["source"]]), yaw)
         slow = TcpPose(point + mc.slow_distance * up, yaw, -up)
         below = TcpPose(point - mc.slow_distance * up, yaw, -up)
-        failure = self._transfer(above, "source", toward=slow) or self._line(above, slow, mc.max_tcp_speed)
+        failure = self._transfer(above, "source", toward=slow)
         if not failure:
-            failure = self._line(slow, below, mc.approach_speed, stop=lambda: bool(self.suction.touching()))
+            failure = self._line(above, slow, mc.max_tcp_speed) or self._line(
+                slow, below, mc.approach_speed, stop=lambda: bool(self.suction.touching()))
+            if failure:  # back up out of the pile before anything else moves the arm
+                self._line(self._current_pose(), above, mc.max_tcp_speed)
         if failure:
             return PickOutcome(False, None, "ik", failure, self.data.time - t0)
         touched = bool(self.suction.touching())
@@ -379,16 +389,21 @@ class Cell:
         (failure kind, detail) or None; a drop is left in `mon`."""
         mc = self.config.motion
         start = self._current_pose()
-        unstuck = TcpPose(start.pos + mc.lift_distance * self._away_from_walls(point, up), yaw, -up)
+        unstuck, clear = self._lift_poses(start.pos, up, yaw)
         lifted = TcpPose(np.array([point[0], point[1], self.transfer_z["source"]]), yaw)
-        clear_z = min(lifted.pos[2], max(unstuck.pos[2], point[2] + self.config.pile.max_edge + mc.slow_distance))
-        clear = TcpPose(np.array([*unstuck.pos[:2], clear_z]), yaw, -up)
         rating = self.config.suction
         loads: list[tuple[float, float]] = []
 
-        def overloaded() -> bool:
+        last = [0.0, 0.0]
+
+        def overloaded() -> bool:  # read every physics step
             pull, moment = self.suction.hold_load()
-            if pull > mc.lift_abort_load * rating.max_force or (pull > 0 and moment > mc.lift_abort_load * rating.max_moment):
+            # one reading ahead: a load rising this fast passes the limit before the next one
+            # (a wedged box loaded the cup by up to 0.6 N m per 4 ms step)
+            pull_ahead, moment_ahead = pull + max(0.0, pull - last[0]), moment + max(0.0, moment - last[1])
+            last[:] = pull, moment
+            if pull_ahead > mc.lift_abort_load * rating.max_force or (
+                    pull > 0 and moment_ahead > mc.lift_abort_load * rating.max_moment):
                 loads.append((pull, moment))
             return bool(loads)
 
@@ -398,14 +413,25 @@ class Cell:
             if failure or loads or mon.dropped:
                 break
         if loads and not mon.dropped:
-            self._line(self._current_pose(), start, mc.lift_speed, monitor=mon)
-            if mon.dropped:  # let go on the way back down
-                return None
-            box = self.suction.release()
+            box = self.suction.held
+            # a seal that breaks on the way back down only lets go a little early: the box
+            # is put back into the pile either way
+            self._line(self._current_pose(), start, mc.lift_speed, monitor=_Monitor())
+            if self.suction.held is not None:
+                self.suction.release()
             self._hold(mc.release_dwell, _Monitor())
             self._line(self._current_pose(), lifted, mc.max_tcp_speed)
             return "stuck", f"box {box} loaded the cup with {loads[0][0]:.0f} N, {loads[0][1]:.2f} N m lifting it; put back"
         return None if failure is None else ("ik", failure)
+
+    def _lift_poses(self, start: np.ndarray, up: np.ndarray, yaw: float) -> tuple[TcpPose, TcpPose]:
+        """Where a lift out of the pile goes from the cup at `start`: `lift_distance` out
+        along the face normal (`unstuck`), then up, at the same tilt, until the box's bottom
+        is above where its top was (`clear`; its height is not known yet, at most `pile.max_edge`)."""
+        mc = self.config.motion
+        unstuck = TcpPose(start + mc.lift_distance * self._away_from_walls(start, up), yaw, -up)
+        clear_z = min(self.transfer_z["source"], max(unstuck.pos[2], start[2] + self.config.pile.max_edge + mc.slow_distance))
+        return unstuck, TcpPose(np.array([*unstuck.pos[:2], clear_z]), yaw, -up)
 
     def _away_from_walls(self, point: np.ndarray, normal: np.ndarray) -> np.ndarray:
         """The face normal without the horizontal part that points into a source-bin wall
@@ -422,12 +448,33 @@ class Cell:
         return d / np.linalg.norm(d)
 
     def can_reach(self, point: np.ndarray, yaw: float, normal: np.ndarray | None = None) -> bool:
-        """Whether the IK finds the approach pose above `point` and, from there, as the
-        descent does, the pick pose (for choosing a reachable box)."""
+        """Whether the IK finds every pose of a pick at `point` along `normal` (default
+        straight down): above the face, on it, and the first two poses of the lift out."""
         up = np.array([0.0, 0.0, 1.0]) if normal is None else np.asarray(normal, dtype=float) / np.linalg.norm(normal)
-        seed, point = self.seeds["source"], np.asarray(point, dtype=float)
-        q = self.ik.solve(TcpPose(point + self.config.motion.slow_distance * up, yaw, -up), seed, seed)
-        return not isinstance(q, IKFailure) and not isinstance(self.ik.solve(TcpPose(point, yaw, -up), q, seed), IKFailure)
+        point, mc = np.asarray(point, dtype=float), self.config.motion
+        slow = TcpPose(point + mc.slow_distance * up, yaw, -up)
+        unstuck, clear = self._lift_poses(point, up, yaw)
+        q = self.seeds["source"]
+        for pose in (slow, TcpPose(point, yaw, -up), unstuck, clear):
+            q = self.ik.solve(pose, q, self.seeds["source"])
+            if isinstance(q, IKFailure):
+                return False
+        return True
+
+    def approach(self, point: np.ndarray, yaw: float, normal: np.ndarray) -> np.ndarray | None:
+        """A cup axis the arm can follow to pick at `point`: the face `normal`, else the
+        normal turned towards vertical by up to `APPROACH_TILT_TOLERANCE_DEG` (less than the
+        angle the cup seals at: the bellows takes up the rest); None if none is reachable.
+        A face tilted towards a wall often cannot be approached square-on by the wrist."""
+        normal = np.asarray(normal, dtype=float) / np.linalg.norm(normal)
+        tilt = float(np.arccos(np.clip(normal[2], -1.0, 1.0)))
+        for turn in np.deg2rad(np.arange(0.0, APPROACH_TILT_TOLERANCE_DEG + 1e-9, APPROACH_TILT_STEP_DEG)):
+            if turn > tilt + 1e-9:
+                break
+            axis = _tilt_towards_vertical(normal, tilt, turn)
+            if self.can_reach(point, yaw, axis):
+                return axis
+        return None
 
     @property
     def held(self) -> int | None:
@@ -438,14 +485,54 @@ class Cell:
         """Hold the box over the up-looking camera; returns the TCP pose there (known to the cell).
 
         If the cup lets go on the way, `held` is None afterwards and `last_drop` says why."""
-        cam, mc = self.config.cameras.station, self.config.motion
-        pose = TcpPose(np.array([cam.pos[0], cam.pos[1], self.transfer_z["station"]]), 0.0)
         mon = _Monitor()
-        failure = self._transfer(pose, "station", monitor=mon)
+        pose = self._to_station(mon)
+        self._hold(self.config.motion.station_dwell, mon)
+        return pose
+
+    def _to_station(self, monitor: _Monitor | None) -> TcpPose:
+        cam = self.config.cameras.station
+        pose = TcpPose(np.array([cam.pos[0], cam.pos[1], self.transfer_z["station"]]), 0.0)
+        failure = self._transfer(pose, "station", monitor=monitor)
         if failure:
             raise RuntimeError(f"measurement station unreachable: {failure}")  # checked at construction
-        self._hold(0.3, mon)
         return pose
+
+    def park(self) -> None:
+        """Move the arm over the measurement station, out of both overhead cameras' views:
+        after a pick that did not end with a box on its way, the next look at the source
+        bin must see the pile, not the arm above it."""
+        self._to_station(None)
+
+    def put_back(self, point: np.ndarray, yaw: float) -> str | None:
+        """Lower the held box back into the pile where it was picked (the cup down to `point`,
+        tool yaw `yaw`, but at least half the largest box from the walls: a box that came
+        from against a wall would land on its top edge) until the pile carries it, let go
+        and rise again: a re-grasp, when the box hangs too askew on the cup to be measured.
+        Returns an IK failure message, or None."""
+        mc, box = self.config.motion, self.suction.held
+        if box is None:
+            return None
+        src = self.config.bins.source
+        keep = self.config.pile.max_edge / 2 + 0.01
+        lo = np.array(src.center_xy) - np.array(src.inner_size[:2]) / 2 + keep
+        point = np.array([*np.clip(np.asarray(point[:2], dtype=float), lo, lo + np.array(src.inner_size[:2]) - 2 * keep), point[2]])
+        above = TcpPose(np.array([point[0], point[1], self.transfer_z["source"]]), yaw)
+        down = TcpPose(point + [0.0, 0.0, mc.slow_distance], yaw)
+        weight = float(self.model.body_mass[self.box_bodies[box]] * -self.model.opt.gravity[2])
+
+        def set_down() -> bool:  # the pile carries the box (rubbing along a wall is not that)
+            support = sum(f for name, f in self.box_contacts(box) if name != self.names.cup_geom)
+            return support > SET_DOWN_LOAD * weight
+
+        failure = self._transfer(above, "source", toward=down) or self._line(above, down, mc.in_bin_speed, stop=set_down)
+        if not failure and not set_down():
+            failure = self._line(down, TcpPose(point - [0.0, 0.0, mc.slow_distance], yaw), mc.approach_speed, stop=set_down)
+        if failure:
+            return failure
+        self.suction.release()
+        self._hold(mc.release_dwell, None)
+        return self._line(self._current_pose(), above, mc.max_tcp_speed)
 
     def place(self, target: np.ndarray, yaw: float, grasp: Grasp) -> PlaceOutcome:
         """Put the held box's bottom-face centre at `target` (world) with box yaw `yaw`, release, retreat."""
@@ -480,12 +567,13 @@ class Cell:
         release_time = self.data.time
         self._hold(mc.release_dwell, after, watch=box)
         self._line(self._current_pose(), above, mc.max_tcp_speed, monitor=after, watch=box)
-        remaining = 1.0 - (self.data.time - release_time)
-        if remaining > 0:
-            self._hold(remaining, after, watch=box)
+        dt = self.model.opt.timestep
+        still = int(round(REST_WINDOW_S / dt))
+        while self.data.time - release_time < REST_WATCH_S and not (
+                len(after.speeds) >= still and max(after.speeds[-still:]) < REST_SPEED):
+            self._hold(min(0.05, REST_WATCH_S - (self.data.time - release_time)), after, watch=box)
         speeds = np.array(after.speeds)
         moving = np.flatnonzero(speeds >= REST_SPEED)
-        dt = self.model.opt.timestep
         rest = 0.0 if moving.size == 0 else float((moving[-1] + 1) * dt) if moving[-1] + 1 < len(speeds) else None
         kind = "collision" if mon.max_force > mc.max_placement_force else None
         detail = f"carried box pressed against {mon.max_force_with} with {mon.max_force:.0f} N" if kind else ""
@@ -647,6 +735,15 @@ class Cell:
             if abs(q[j] + 2 * np.pi * k) <= 2 * np.pi - UNWRAP_MARGIN:
                 out[j] = q[j] + 2 * np.pi * k
         return out
+
+
+def _tilt_towards_vertical(normal: np.ndarray, tilt: float, turn: float) -> np.ndarray:
+    """`normal` (tilted `tilt` rad from vertical) turned `turn` rad back towards vertical."""
+    if tilt < 1e-9:
+        return normal
+    horizontal = normal[:2] / np.linalg.norm(normal[:2])
+    t = max(tilt - turn, 0.0)
+    return np.array([*(np.sin(t) * horizontal), np.cos(t)])
 
 
 def _avoid_pairs(model: mujoco.MjModel, names: SceneNames) -> list[tuple[list[int], list[int]]]:

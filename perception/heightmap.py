@@ -4,7 +4,9 @@ Pipeline: frame levelled on the bin's rim (perception.rim: the calibration's hei
 tilt error taken out) -> points in the bin frame -> median filter on their heights (drops speckle and
 depth noise, keeps edges) -> drop steep points (box sides and wall faces say nothing
 about the height of a top) and points within a margin of the walls -> per-cell
-maximum -> occlusion bound -> integer cells. Several views fuse per cell (below).
+maximum -> occlusion bound -> integer cells. Several views fuse per cell
+(perception.fusion: a view that sees a cell gives its height, one that does not gives
+only an upper bound).
 
 Rounding to cells: a height is rounded up to the next cell boundary only when it
 exceeds the boundary below by more than a margin, ceil((h - margin) / cell). The
@@ -29,7 +31,13 @@ is never reported lower than the truth. A cell without points (missing pixels, t
 wall band) is also at least as high as its observed neighbours; one that neither a ray
 nor a nearby observed cell explains is reported full (the bin height). The bin walls
 are occluders too when the camera is outside the footprint; their shadow is computed
-from the known wall height.
+from the known wall height. Next to a missing pixel (a sensor drops the pixels at a
+step) the ray starts a pixel further out, where the dropped edge may have been.
+
+Wall band: `wall_margin_m`, wider for a view whose levelled rim-top points reach
+further inside (a tilted camera 1.2 m away shows its calibration's sideways error
+there: up to 9 mm under `nominal`), so one view's rim never reads as a full-height
+cell inside the bin.
 """
 
 from __future__ import annotations
@@ -42,8 +50,10 @@ import numpy as np
 from numba import njit
 
 from perception.camera import DepthFrame, Pose, valid_depth
+from perception.fusion import ViewEvidence, fuse_views
 from perception.rim import level_to_rim
-from perception.surface import surface_points
+from perception.rim_shift import RimShiftConfig, rim_shift
+from perception.surface import stereo_noise_coefficient, surface_points
 
 
 @dataclass(frozen=True)
@@ -74,12 +84,32 @@ class HeightmapConfig:
     # margin shows walls inside the bin (safe, costs border cells); cells in the band
     # take their neighbours' heights
     wall_margin_m: float = 0.006
+    # ... wider for a view that shows rim-height points further inside (a farther or tilted
+    # camera's calibration error: up to 9 mm for the cell's side cameras), up to this
+    max_wall_margin_m: float = 0.012
     edge_step_m: float = 0.002  # height step between neighbours that makes an occluding edge
+    # next to a missing pixel the real occluding edge may lie this many pixels further (a
+    # sensor drops the mixed pixels at a step; `nominal` half of those within 1 px): the
+    # occlusion ray starts there, so the dropped pixel does not lower the bound
+    missing_edge_px: float = 1.0
     ceil_tolerance: float = 0.05  # cells: the least rounding margin, h -> ceil(h / cell - tol)
     noise_sigmas: float = 3.0  # rounding margin = this x the frame's depth noise (rim spread) ...
     max_round_margin_m: float = 0.002  # ... at most this: the place's release gap (motion.release_gap)
     level_on_rim: bool = True  # refer heights to the rim plane fitted in each frame (perception.rim)
+    # ... and register each frame sideways on the rim (perception.rim_shift): a side camera's
+    # calibration error moves its points up to ~10 mm sideways, which put the walls inside the bin
+    register_on_rim: bool = True
+    rim_wall_m: float = 0.008  # the bin's wall thickness, the rim band's width (the cell sets it from its bin)
+    # a depth noise (at the bin floor) above this (`nominal` reaches 2.4 mm from the side
+    # cameras, `high` 4-8 mm) gets two more median passes: one 5 x 5 pass
+    # leaves a quarter of it, and the per-cell maximum of many such points stands a cell high
+    multi_median_sigma_m: float = 0.003
     fill_iterations: int = 2  # cells without points take seen neighbours' heights this far
+    # for planning (`close_gaps`, applied by the episode): gaps narrower than this many cells
+    # (between boxes, or a box and a wall) rise to their lower side (a grey closing, never
+    # lower): no box stands in them, and their floor, once a second view sees it, only
+    # crowds the planner's list of empty spaces (the lowest 80 are kept); 0: off
+    close_gaps_cells: int = 5
     min_coverage: float = 0.5  # fraction of cells observed for the heightmap to be valid
 
 
@@ -105,6 +135,18 @@ def heights_to_cells(heights_m: np.ndarray, cell: float, max_cells: int, tol: fl
     return np.clip(cells, 0, max_cells).astype(np.int32)
 
 
+def close_gaps(cells: np.ndarray, width: int, full: int) -> np.ndarray:
+    """Grey closing of the cell heights with a `width` square, the walls standing `full`
+    high around the map: every gap narrower than `width` rises to its lower side; wider
+    spaces and every cell already higher stay as they are."""
+    if width <= 1:
+        return cells
+    pad = width
+    padded = np.pad(cells.astype(np.uint8), pad, constant_values=full)
+    closed = cv2.morphologyEx(padded, cv2.MORPH_CLOSE, np.ones((width, width), np.uint8))
+    return np.maximum(cells, closed[pad:-pad, pad:-pad].astype(np.int32))
+
+
 def _invalid(grid: BinGrid, reason: str) -> HeightmapResult:
     L, W, H = grid.shape
     return HeightmapResult(
@@ -119,11 +161,14 @@ def _invalid(grid: BinGrid, reason: str) -> HeightmapResult:
 
 
 @njit(cache=True, nogil=True)
-def _bin_and_shadow(xyz, steep, cam, cell, L, W, margin, z_max, edge_step):  # pragma: no cover - compiled
+def _bin_and_shadow(xyz, steep, cam, cell, L, W, margin, z_max, edge_step, missing_px):  # pragma: no cover - compiled
     """Per-cell max height of top-surface points, and per-cell max height of the rays
     extended past occluding edges (a pixel above a 4-neighbour by `edge_step`, or next
-    to a missing one). Rays are sampled every quarter cell; a segment's end cells get
-    the height at its start, an upper bound of the ray over the segment."""
+    to a missing one). Next to a missing pixel the real edge may lie further out (the
+    pixels at a step are the ones a sensor drops): the ray then starts `missing_px`
+    pixel steps further that way on the same surface, which raises it over the shadow.
+    Rays are sampled every quarter cell; a segment's end cells get the height at its
+    start, an upper bound of the ray over the segment."""
     h, w = steep.shape
     measured = np.full((L, W), -np.inf)
     shadow = np.full((L, W), -np.inf)
@@ -147,15 +192,23 @@ def _bin_and_shadow(xyz, steep, cam, cell, L, W, margin, z_max, edge_step):  # p
             if z <= 0.0:
                 continue
             edge = False
+            sx, sy = 0.0, 0.0
             for di, dj in ((0, 1), (1, 0), (0, -1), (-1, 0)):
                 a, b = i + di, j + dj
                 if 0 <= a < h and 0 <= b < w:
                     zn = xyz[2, a, b]
-                    if not np.isfinite(zn) or z - zn > edge_step:
+                    if not np.isfinite(zn):
                         edge = True
-                        break
+                        oa, ob = i - di, j - dj  # the step to the missing pixel, from the opposite side
+                        if 0 <= oa < h and 0 <= ob < w and abs(xyz[2, oa, ob] - z) <= edge_step:
+                            sx += missing_px * (x - xyz[0, oa, ob])
+                            sy += missing_px * (y - xyz[1, oa, ob])
+                    elif z - zn > edge_step:
+                        edge = True
             if not edge:
                 continue
+            x += sx
+            y += sy
             dx, dy, dz = x - cam[0], y - cam[1], z - cam[2]
             dxy = np.hypot(dx, dy)
             if dz >= 0.0 or dxy <= 1e-9:
@@ -198,39 +251,47 @@ def _wall_shadow(cam: np.ndarray, grid: BinGrid) -> np.ndarray:
     return shadow
 
 
-def _fill_unseen(heights: np.ndarray, known: np.ndarray, iterations: int) -> np.ndarray:
-    """Unknown cells take the highest known 8-neighbour, repeatedly; NaN where none is
-    within `iterations` cells."""
-    h = np.where(known, heights, -np.inf).astype(np.float32)
-    kernel = np.ones((3, 3), np.uint8)
-    for _ in range(iterations):
-        h = np.where(np.isfinite(h), h, cv2.dilate(h, kernel))
-    return np.where(np.isfinite(h), h, np.nan).astype(np.float64)
+# levelled rim-top points lie this close to the rim height (a box top that close to it near
+# a wall widens the band too: safe, its cells take their neighbours' heights)
+RIM_TOP_BAND_M = 0.004
 
 
-@dataclass(frozen=True)
-class _View:
-    measured: np.ndarray  # max of the points in each cell (-inf: none): the evidence
-    bound: np.ndarray  # conservative height (-inf: unknown), never below the truth
-    coverage: float
-    noise_m: float  # depth noise (std) seen on the rim; 0 when the rim was not fitted
+def _wall_margin(xyz: np.ndarray, steep: np.ndarray, grid: BinGrid, cfg: HeightmapConfig) -> float:
+    """Width of the band along the walls whose points are dropped: `wall_margin_m`, or
+    more where this view's rim-height points reach further inside (1 mm beyond them)."""
+    L, W, H = grid.inner_size
+    with np.errstate(invalid="ignore"):
+        rim_high = np.flatnonzero((np.abs(xyz[2] - H) < RIM_TOP_BAND_M) & ~steep)
+    x, y = xyz[0].ravel()[rim_high], xyz[1].ravel()[rim_high]
+    inside = np.minimum(np.minimum(x, L - x), np.minimum(y, W - y))
+    inside = inside[(inside > 0) & (inside < cfg.max_wall_margin_m)]
+    if not inside.size:
+        return cfg.wall_margin_m
+    return float(np.clip(inside.max() + 0.001, cfg.wall_margin_m, cfg.max_wall_margin_m))
 
 
-def _view(frame: DepthFrame, grid: BinGrid, cfg: HeightmapConfig) -> _View:
+def _view(frame: DepthFrame, grid: BinGrid, cfg: HeightmapConfig) -> ViewEvidence:
     L, W, _ = grid.shape
     noise = 0.0
-    xyz, steep, raw_z = surface_points(frame, grid.pose, cfg.median_px, cfg.steep_slope, cfg.median_max_change_m)
+    cam = grid.pose.inverse().apply(frame.pose.t)
+    floor_sigma = stereo_noise_coefficient(frame.depth) * float(cam[2]) ** 2
+    passes = 3 if cfg.median_px and floor_sigma > cfg.multi_median_sigma_m else 1
+    xyz, steep, raw_z = surface_points(frame, grid.pose, cfg.median_px, cfg.steep_slope, cfg.median_max_change_m, passes)
     if cfg.level_on_rim:
         frame, xyz, rim = level_to_rim(frame, grid.pose, grid.inner_size, xyz, steep, raw_z)
         noise = rim.sigma_m
     cam = grid.pose.inverse().apply(frame.pose.t)
+    if cfg.register_on_rim:
+        shift = np.array([*rim_shift(xyz, steep, grid.inner_size, RimShiftConfig(wall_thickness_m=cfg.rim_wall_m)), 0.0])
+        xyz = xyz - shift.astype(np.float32)[:, None, None]
+        cam = cam - shift
     z_max = grid.inner_size[2] + cfg.max_above_rim_m
     measured, shadow = _bin_and_shadow(
-        xyz, steep, cam, grid.cell, L, W, cfg.wall_margin_m, z_max, cfg.edge_step_m
+        xyz, steep, cam, grid.cell, L, W, _wall_margin(xyz, steep, grid, cfg), z_max, cfg.edge_step_m, cfg.missing_edge_px
     )
     walls = _wall_shadow(cam, grid)
     shadow = np.maximum(shadow, np.where(walls > 0.0, walls, -np.inf))
-    return _View(measured, np.maximum(measured, shadow), float(np.isfinite(measured).mean()), noise)
+    return ViewEvidence(measured, shadow, float(np.isfinite(measured).mean()), noise)
 
 
 def build_heightmap(
@@ -238,10 +299,9 @@ def build_heightmap(
 ) -> HeightmapResult:
     """Heightmap of the bin seen in one or more frames; flags bad frames, never raises.
 
-    With several views the truth lies between the highest point any view saw and the
-    lowest conservative bound of any view: the fused height is that bound, or the
-    highest point where they disagree (points are evidence), and a cell whose bounds
-    are further apart than the rounding tolerance is occluded (uncertain)."""
+    Several views fuse cell by cell (perception.fusion): a view that sees a cell gives
+    its height, a cell no view sees takes the lowest bound; `occluded` marks the cells
+    no view sees."""
     frames = [frames] if isinstance(frames, DepthFrame) else list(frames)
     L, W, H = grid.shape
     views, problems = [], []
@@ -259,20 +319,12 @@ def build_heightmap(
                 views.append(view)
     if not views:
         return _invalid(grid, "; ".join(problems) or "no frames")
-    measured = np.max([v.measured for v in views], axis=0)
-    upper = np.min([np.where(np.isfinite(v.bound), v.bound, np.inf) for v in views], axis=0)
-    known = np.isfinite(upper)
-    observed = np.isfinite(measured)
-    best = np.where(known, np.maximum(upper, measured), -np.inf)
-    # a cell without points may hold more than its shadow explains (masked wall band,
-    # missing pixels): it is at least as high as its seen neighbours too
-    near_seen = _fill_unseen(best, observed, cfg.fill_iterations)
-    heights = np.where(observed, best, np.fmax(np.where(known, best, np.nan), near_seen))
-    heights = np.where(np.isnan(heights), grid.inner_size[2], heights)  # unseen, unexplained: full
     least = cfg.ceil_tolerance * grid.cell
     margin = float(np.clip(cfg.noise_sigmas * max(v.noise_m for v in views), least, max(cfg.max_round_margin_m, least)))
-    with np.errstate(invalid="ignore"):
-        occluded = ~observed | (np.abs(upper - measured) > margin)
+    fused = fuse_views(views, margin, cfg.fill_iterations)
+    heights = np.where(np.isnan(fused.heights), grid.inner_size[2], fused.heights)  # unseen, unexplained: full
+    observed = fused.observed
+    occluded = ~fused.seen
     return HeightmapResult(
         ok=True,
         reason="; ".join(problems),

@@ -83,16 +83,25 @@ HIGH = NoiseConfig(
     # 0.85 m), plus a 0.5 mm floor for temperature drift.
     depth_sigma_z2_per_m=4.5e-3,
     depth_sigma_base_m=0.0005,
+    # D400 default depth unit, as for nominal.
     depth_quantum_m=0.001,
+    # 5 % dropouts: plain brown cardboard gives the D435's wider-angle, lower-resolution
+    # imagers less texture than the D415's (engineering estimate: five times the nominal
+    # 1 %, i.e. a 95 % fill rate, the low end of what Intel's tuning paper shows untuned).
     missing_rate=0.05,
+    # the D435's 50 mm baseline (datasheet) sets the occlusion bands beside every step.
     stereo_baseline_m=0.05,
+    # its global-shutter imagers at 848x480 see a cardboard edge across more pixels: mixed
+    # pixels up to 2 px from a step, 80 % of them invalidated (engineering estimate).
     edge_missing_prob=0.8,
     edge_jump_m=0.01,
     edge_width_px=2,
-    # a hurried calibration: 3 mm and 0.3 deg per axis.
+    # a hurried calibration (few board poses, no refinement): three times the nominal
+    # residuals, 3 mm and 0.3 deg per axis (engineering estimate).
     extrinsic_trans_sigma_m=0.003,
     extrinsic_rot_sigma_deg=0.3,
-    # a worn cup that slides while the box is lifted.
+    # a worn cup whose bellows slide while the box is lifted: three times the nominal
+    # 1 mm and 0.5 deg (engineering estimate).
     pick_xy_sigma_m=0.003,
     pick_yaw_sigma_deg=1.5,
 )

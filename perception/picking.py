@@ -11,6 +11,16 @@ transform on a raster of them). The highest face within `max_tilt_deg` with such
 point that keeps clear of the bin walls, has no higher surface over the tool head
 (above the face's plane) and is reachable is chosen; the suction point is the one
 nearest the face's centroid.
+
+Depth noise: the frame's own stereo noise (sigma_z = k z^2, k read off the frame by
+`surface.stereo_noise_coefficient`, as a datasheet would give it) sets the thresholds
+that noise would otherwise cross: the median filter removes spikes up to `spike_sigmas`
+sigmas (a D435-class camera at 1 m has 5 mm sigma, so 2.5-sigma spikes would pass a
+fixed 1 cm limit and stand over every face), the crease limit rises above the normals'
+own noise, and face points lie within 3 sigmas of the filtered noise of their plane.
+Calibration: each frame is referred to the source bin's rim, its height and tilt
+(`perception.rim`) and sideways (`perception.rim_shift`), so the pick point lands on the
+face also when the camera's pose is a few millimetres off.
 """
 
 from __future__ import annotations
@@ -25,15 +35,20 @@ from perception.camera import DepthFrame, valid_depth
 from perception.fitting import min_area_rect, robust_sigma, slope_normal
 from perception.heightmap import BinGrid
 from perception.measure import wrap_half_turn
-from perception.surface import surface_normals, surface_points
+from perception.rim import RimConfig, level_to_rim
+from perception.rim_shift import RimShiftConfig, rim_shift
+from perception.surface import stereo_noise_coefficient, surface_normals, surface_points
 
 
 @dataclass(frozen=True)
 class PickConfig:
     median_px: int = 5
+    median_max_change_m: float = 0.01  # a height the median moves further sits on a step and keeps its own ...
+    spike_sigmas: float = 5.0  # ... unless within this many depth-noise sigmas (a noise spike, not a step)
     steep_slope: float = 1.0  # faces steeper than 45 degrees are sides, not tops
     edge_step_m: float = 0.004  # height step between neighbouring pixels that splits faces
-    crease_deg: float = 15.0  # normal change over normal_px pixels that splits faces
+    crease_deg: float = 15.0  # normal change over normal_px pixels that splits faces ...
+    crease_noise_factor: float = 2.5  # ... or this times the frame's median normal change, if more (noise)
     normal_px: int = 4  # half-width of the pixel differences the normals come from (noise)
     min_height_m: float = 0.02  # points lower than this above the bin floor are floor
     min_face_px: int = 300
@@ -42,8 +57,10 @@ class PickConfig:
     wall_clearance_m: float = 0.005  # from the cup's rim to an inner wall
     head_radius_m: float = 0.035  # around the suction point nothing may stand higher ...
     head_clearance_m: float = 0.005  # ... than the face plus this (tool clearance)
-    plane_band_m: float = 0.003  # face points lie within this of the face plane (or 3 robust sigmas)
+    plane_band_m: float = 0.003  # face points lie within this of the face plane, or 3 sigmas of the filtered depth noise
     raster_m: float = 0.002  # cell of the raster on which the cup's disk is fitted into a face
+    register_on_rim: bool = True  # refer each frame to the source bin's rim: heights (perception.rim) and sideways
+    rim_wall_m: float = 0.008  # the source bin's wall thickness, the rim band's width (perception.rim_shift; the cell sets it from its bin)
 
 
 @dataclass(frozen=True)
@@ -105,14 +122,21 @@ def _step_edges(z: np.ndarray, step: float) -> np.ndarray:
         return _both_ends(np.abs(np.diff(z, axis=1)) > step, np.abs(np.diff(z, axis=0)) > step, 1)
 
 
-def _creases(n: np.ndarray, k: int, max_deg: float) -> np.ndarray:
-    """Pixels whose normal differs by more than `max_deg` from the one `k` pixels away: the
-    edge between two touching faces at the same height but different tilts (normals from
-    `k`-pixel differences turn gradually across an edge, so neighbours differ little)."""
-    cos = np.cos(np.radians(max_deg))
+def _creases(n: np.ndarray, k: int, max_deg: float, noise_factor: float, where: np.ndarray) -> np.ndarray:
+    """Pixels whose normal differs by more than the crease limit from the one `k` pixels away:
+    the edge between two touching faces at the same height but different tilts (normals from
+    `k`-pixel differences turn gradually across an edge, so neighbours differ little). The
+    limit is `max_deg`, or `noise_factor` times the median change over the `where` pixels
+    (mostly face interiors, so that median is the depth noise's) where that is more: noisy
+    normals would otherwise cut every face into crumbs."""
     with np.errstate(invalid="ignore"):
-        return _both_ends(np.sum(n[:, :, k:] * n[:, :, :-k], axis=0) < cos,
-                          np.sum(n[:, k:, :] * n[:, :-k, :], axis=0) < cos, k)
+        along_rows = np.sum(n[:, :, k:] * n[:, :, :-k], axis=0)
+        along_cols = np.sum(n[:, k:, :] * n[:, :-k, :], axis=0)
+        on = along_rows[::4][(where[:, k:] & where[:, :-k])[::4]]  # every 4th row is enough
+        on = on[np.isfinite(on)]
+        noise_deg = float(np.degrees(np.arccos(np.clip(np.median(on), -1.0, 1.0)))) if on.size else 0.0
+        cos = np.cos(np.radians(min(max(max_deg, noise_factor * noise_deg), 89.0)))
+        return _both_ends(along_rows < cos, along_cols < cos, k)
 
 
 def _plane(pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -123,14 +147,14 @@ def _plane(pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return c + [0.0, 0.0, dz], np.array([a, b])
 
 
-def _fit_face(pts: np.ndarray, cfg: PickConfig) -> TopFace:
-    """Plane and rectangle of one region's points. The plane is refitted to the points near
-    it, so that a strip of another surface left in the region does not tilt or lift it."""
+def _fit_face(pts: np.ndarray, band: float) -> TopFace:
+    """Plane and rectangle of one region's points. The plane is refitted to the points within
+    `band` of it (after a first cut at 3 robust sigmas), so that a strip of another surface
+    left in the region, or a second face the region spilled onto, does not tilt or lift it."""
     c, ab = _plane(pts)
-    for _ in range(2):
+    for i in range(3):
         res = pts[:, 2] - c[2] - (pts[:, :2] - c[:2]) @ ab
-        mad = robust_sigma(res)
-        keep = np.abs(res) < max(3.0 * mad, cfg.plane_band_m)
+        keep = np.abs(res) < (max(3.0 * robust_sigma(res), band) if i == 0 else band)
         if keep.sum() < 3:
             break
         pts = pts[keep]
@@ -154,7 +178,20 @@ def _fit_face(pts: np.ndarray, cfg: PickConfig) -> TopFace:
 
 def detect_top_faces(frame: DepthFrame, grid: BinGrid, cfg: PickConfig = PickConfig()) -> tuple[list[TopFace], np.ndarray]:
     """Candidate top faces (bin frame), highest first, and every seen point (N, 3)."""
-    xyz, steep, _ = surface_points(frame, grid.pose, cfg.median_px, cfg.steep_slope)
+    # the worst depth noise in the bin is at its floor, the camera's height above it away
+    floor_sigma = stereo_noise_coefficient(frame.depth) * float(grid.pose.inverse().apply(frame.pose.t)[2]) ** 2
+    max_change = max(cfg.median_max_change_m, cfg.spike_sigmas * floor_sigma)
+    # the median of n samples has sqrt(pi / 2 / n) of their sigma
+    filtered_sigma = floor_sigma * (np.sqrt(np.pi / 2) / cfg.median_px if cfg.median_px else 1.0)
+    band = max(cfg.plane_band_m, 3.0 * filtered_sigma)
+    xyz, steep, raw_z = surface_points(frame, grid.pose, cfg.median_px, cfg.steep_slope, max_change)
+    if cfg.register_on_rim:
+        _, levelled, rim = level_to_rim(frame, grid.pose, grid.inner_size, xyz, steep, raw_z)
+        if rim.points >= RimConfig().min_points:  # its outlier rejection can empty the fit (a 1 mm depth unit)
+            xyz = levelled
+        dx, dy = rim_shift(xyz, steep, grid.inner_size, RimShiftConfig(wall_thickness_m=cfg.rim_wall_m))
+        xyz[0] -= dx
+        xyz[1] -= dy
     x, y, z = xyz
     L, W, _ = grid.inner_size
     with np.errstate(invalid="ignore"):
@@ -163,7 +200,7 @@ def detect_top_faces(frame: DepthFrame, grid: BinGrid, cfg: PickConfig = PickCon
     with np.errstate(invalid="ignore"):
         steep |= normals[2] < 1.0 / np.sqrt(1.0 + cfg.steep_slope**2)
     candidate = inside & ~steep & ~_step_edges(z, cfg.edge_step_m)
-    mask = candidate & ~_creases(normals, cfg.normal_px, cfg.crease_deg)
+    mask = candidate & ~_creases(normals, cfg.normal_px, cfg.crease_deg, cfg.crease_noise_factor, candidate)
     n, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=4, ltype=cv2.CV_16U)
     big = [k for k in range(1, n) if stats[k, cv2.CC_STAT_AREA] >= cfg.min_face_px // 2]
     labels = np.where(np.isin(labels, big), labels, 0).astype(np.uint16)
@@ -179,7 +216,7 @@ def detect_top_faces(frame: DepthFrame, grid: BinGrid, cfg: PickConfig = PickCon
         y1 = stats[k, cv2.CC_STAT_TOP] + stats[k, cv2.CC_STAT_HEIGHT] + g
         vs, us = np.nonzero(labels[y0:y1, x0:x1] == k)
         if len(vs) >= cfg.min_face_px:
-            faces.append(_fit_face(xyz[:, vs + y0, us + x0].T.astype(np.float64), cfg))
+            faces.append(_fit_face(xyz[:, vs + y0, us + x0].T.astype(np.float64), band))
     faces.sort(key=lambda f: -f.center[2])
     seen = xyz[:, np.isfinite(z)].T.astype(np.float64)
     return faces, seen

@@ -27,7 +27,10 @@ class RimConfig:
     band_m: float = 0.015  # rim points lie within this of the nominal rim height (> 3 sigma of a poor calibration)
     outside_m: float = 0.001  # and at least this far outside the inner footprint (not the inner wall face)
     min_points: int = 300  # fewer: the frame keeps its calibrated pose
-    reject_sigmas: float = 3.0  # points further from the first fit than this many robust sigmas are dropped
+    reject_sigmas: float = 3.0  # points further from the first fit than this many robust sigmas are dropped ...
+    # ... but never closer than this: with a 1 mm depth unit most rim heights are equal, the
+    # robust sigma collapses to 0 and a tighter threshold could keep no point at all
+    min_reject_m: float = 0.001
 
 
 @dataclass(frozen=True)
@@ -71,7 +74,9 @@ def fit_rim(xyz: np.ndarray, steep: np.ndarray, raw_z: np.ndarray, inner_size: t
         coef = _plane(xy[keep], h[keep])
         r = h - xy @ coef[:2] - coef[2]
         sigma = robust_sigma(r[keep])
-        keep = np.abs(r) <= max(cfg.reject_sigmas * sigma, 1e-4)
+        keep = np.abs(r) <= max(cfg.reject_sigmas * sigma, cfg.min_reject_m)
+    if keep.sum() < cfg.min_points:
+        return RimFit(False, int(keep.sum()))
     coef = _plane(xy[keep], h[keep])
     r = (h_raw - xy @ coef[:2] - coef[2])[keep]
     return RimFit(True, int(keep.sum()), float(coef[2] - H), (float(coef[0]), float(coef[1])),

@@ -11,6 +11,7 @@ import numpy as np
 from numba import njit
 
 from perception.camera import DepthFrame, Pose, pixel_rays
+from perception.fitting import robust_sigma
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -117,7 +118,8 @@ def work_points(frame: DepthFrame, work: Pose) -> np.ndarray:
 
 
 def surface_points(
-    frame: DepthFrame, work: Pose, median_px: int, steep_slope: float, median_max_change: float = 0.01
+    frame: DepthFrame, work: Pose, median_px: int, steep_slope: float, median_max_change: float = 0.01,
+    median_passes: int = 1,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(3, H, W) float32 points (x, y, z planes) in the `work` frame (NaN where missing), the (H, W)
     mask of points on surfaces steeper than `steep_slope` (sides of boxes, walls),
@@ -129,10 +131,24 @@ def surface_points(
     (phantom points in mid-air at edges), a filtered height keeps each point's x, y.
     Where the filter would change a height by more than `median_max_change` the pixel
     sits on a step (an edge, a corner) and keeps its own height: the filter removes
-    noise, it does not move edges."""
+    noise, it does not move edges. `median_passes` > 1 filters the result again (a very
+    noisy sensor)."""
     xyz = work_points(frame, work)
     raw_z = xyz[2].copy()
-    if median_px:
+    for _ in range(median_passes if median_px else 0):
         zf = cv2.medianBlur(_with_sentinel(xyz[2], _MISSING), median_px)
         _accept_filtered(xyz[2], zf, np.float32(median_max_change))
     return xyz, _steep_kernel(xyz, np.float32(steep_slope)), raw_z
+
+
+def stereo_noise_coefficient(depth: np.ndarray, row_step: int = 4) -> float:
+    """k of the stereo depth-noise model sigma_z = k z^2, measured on the frame itself: the
+    robust spread of the second differences of horizontally neighbouring raw depths (a
+    sloped surface's steady change cancels; depth steps are few and the MAD ignores
+    them), each over its z^2. 0 for a noise-free frame; every `row_step`-th row is enough."""
+    d = np.asarray(depth, dtype=np.float32)[::row_step]
+    with np.errstate(invalid="ignore"):
+        a, b, c = d[:, :-2], d[:, 1:-1], d[:, 2:]
+        ok = (a > 0) & (b > 0) & (c > 0)  # False for NaN too
+        r = (a[ok] - 2.0 * b[ok] + c[ok]) / b[ok] ** 2
+    return robust_sigma(r) / np.sqrt(6.0) if r.size else 0.0

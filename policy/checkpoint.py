@@ -3,7 +3,8 @@
 - Policy checkpoint: `NAME.safetensors` (network weights) + `NAME.json` beside it
   (network and environment config, env steps, evaluation). What `--policy gopt` loads.
 - Training state: one `state.safetensors` holding weights, Adam moments, the torch RNG,
-  the environment's arrays and current observation, with everything else (config,
+  the environment's arrays (`BatchedPackingEnv.get_state`; the current observation is
+  recomputed from them on resume), with everything else (config,
   counters, numpy RNG states, optimizer hyperparameters) as JSON in the safetensors
   metadata; one file, so one atomic rename makes it consistent.
 
@@ -140,11 +141,6 @@ def load_policy_checkpoint(path: str | Path) -> tuple[GOPTNetwork, dict]:
 # ----------------------------------------------------------------------------- training state
 
 
-def _env_arrays(env) -> dict[str, np.ndarray]:
-    """The environment's state arrays (everything an exact continuation needs)."""
-    return {k: v for k, v in vars(env).items() if isinstance(v, np.ndarray)}
-
-
 def save_train_state(path: Path, trainer, extra: dict) -> None:
     """Everything `PPOTrainer` needs to continue bit-exactly, in one safetensors file."""
     tensors: dict[str, torch.Tensor] = {f"net.{k}": v.detach().cpu().contiguous() for k, v in trainer.net.state_dict().items()}
@@ -153,10 +149,9 @@ def save_train_state(path: Path, trainer, extra: dict) -> None:
         for key, value in st.items():
             tensors[f"optim.{idx}.{key}"] = torch.as_tensor(value).detach().cpu().contiguous()
     tensors["rng.torch"] = trainer.torch_rng.get_state().cpu()
-    for k, v in _env_arrays(trainer.env).items():
+    env_state = trainer.env.get_state()
+    for k, v in env_state["arrays"].items():
         tensors[f"env.{k}"] = torch.from_numpy(np.ascontiguousarray(v))
-    for k, v in trainer.obs.items():
-        tensors[f"obs.{k}"] = torch.from_numpy(np.ascontiguousarray(v))
     state = {
         "format": STATE_FORMAT,
         "config": trainer.config.to_dict(),
@@ -164,7 +159,7 @@ def save_train_state(path: Path, trainer, extra: dict) -> None:
         "updates": trainer.updates,
         "param_groups": opt["param_groups"],
         "np_rng": trainer.np_rng.bit_generator.state,
-        "env_rng": trainer.env._rng.bit_generator.state,
+        "env_rng": env_state["rng"],
         **extra,
     }
     atomic_write(Path(path), lambda tmp: save_file(tensors, tmp, metadata={"state": json.dumps(state)}))
@@ -195,11 +190,10 @@ def restore_train_state(trainer, state: dict, tensors: dict[str, torch.Tensor], 
     try:
         trainer.optimizer.load_state_dict({"state": opt_state, "param_groups": state["param_groups"]})
         trainer.torch_rng.set_state(tensors["rng.torch"])
-        for k, arr in _env_arrays(trainer.env).items():
-            np.copyto(arr, tensors[f"env.{k}"].numpy())
-        trainer.obs = {k[4:]: v.numpy().copy() for k, v in tensors.items() if k.startswith("obs.")}
+        arrays = {k[4:]: v.numpy() for k, v in tensors.items() if k.startswith("env.")}
+        trainer.env.set_state({"arrays": arrays, "rng": state["env_rng"]})
+        trainer.obs = trainer.env.observation()
         trainer.np_rng.bit_generator.state = state["np_rng"]
-        trainer.env._rng.bit_generator.state = state["env_rng"]
         trainer.global_step = int(state["global_step"])
         trainer.updates = int(state["updates"])
     except (KeyError, ValueError, RuntimeError, TypeError) as exc:

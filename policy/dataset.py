@@ -2,7 +2,8 @@
 
 Format (SPEC §2): `bin_size` (3,), `items` (n, len, 3) integers, `item_types` (T, 3),
 `seed`, `description`. A bin scale s multiplies the bin and every item, so Bin-10/30/50/100
-use the same sequences.
+use the same sequences; `with_bin` puts them (items optionally scaled) in any other bin,
+e.g. the real cell's 80 x 52 x 30 grid.
 """
 
 from __future__ import annotations
@@ -40,6 +41,13 @@ def check_items_fit(bin_size, items: np.ndarray) -> None:
         raise InputError(f"item {bad[0]}x{bad[1]}x{bad[2]} does not fit in the {L}x{W}x{H} bin")
 
 
+def positive_scale(s, what: str) -> int:
+    """`s` as an int; InputError unless it is a positive integer."""
+    if int(s) != s or s <= 0:
+        raise InputError(f"{what} must be a positive integer, got {s}")
+    return int(s)
+
+
 @dataclass(frozen=True)
 class Dataset:
     """Validated test instances: every item fits `bin_size`."""
@@ -51,22 +59,24 @@ class Dataset:
 
     def scaled(self, s: int) -> "Dataset":
         """Bin-(10 s): bin and items multiplied by s."""
-        if int(s) != s or s <= 0:
-            raise InputError(f"bin scale must be a positive integer, got {s}")
-        s = int(s)
+        s = positive_scale(s, "bin scale")
+        return self.with_bin(tuple(v * s for v in self.bin_size), item_scale=s)
+
+    def with_bin(self, bin_size, item_scale: int = 1) -> "Dataset":
+        """The same sequences, every item times `item_scale`, in another bin; InputError if an
+        item cannot fit. The real cell's grid: `with_bin((80, 52, 30), item_scale=3)`, the
+        RS items {3, 6, .., 15}^3 of Bin-30 in the 80 x 52 x 30 packing bin."""
+        k = positive_scale(item_scale, "item scale")
+        bin_size = tuple(int(v) for v in bin_size)
+        items = self.items * k
+        check_items_fit(bin_size, items)
         return replace(
             self,
-            bin_size=tuple(v * s for v in self.bin_size),
-            items=self.items * s,
-            item_types=self.item_types * s,
-            description=f"{self.description} (scaled x{s})",
+            bin_size=bin_size,
+            items=items,
+            item_types=self.item_types * k,
+            description=self.description if k == 1 else f"{self.description} (items x{k})",
         )
-
-    def with_bin(self, bin_size) -> "Dataset":
-        """The same items in another bin; InputError if an item cannot fit."""
-        bin_size = tuple(int(v) for v in bin_size)
-        check_items_fit(bin_size, self.items)
-        return replace(self, bin_size=bin_size)
 
     def head(self, n: int) -> "Dataset":
         """The first n instances."""

@@ -148,8 +148,9 @@ def _staircase(cx, cy, ch, nc, L, W):
 
 
 @njit(cache=True)
-def _generate(hm, blocks, H, n_max):
-    """The three passes on the block view: corners, staircase and growth cost blocks, not cells."""
+def _generate(hm, blocks, H, n_max, l, w, h):
+    """The three passes on the block view: corners, staircase and growth cost blocks, not cells.
+    (l, w, h): the item the list is for, when it has to be cut to n_max (0, 0, 0: none)."""
     xb, nx, yb, ny, bx, by, C = blocks
     L, W = hm.shape
     cx, cy, ch, nc, corner_block, lb_block = _block_corners(blocks)
@@ -209,30 +210,43 @@ def _generate(hm, blocks, H, n_max):
             W + 1
         ) + rects[r, 4]
     order = np.argsort(key)
-    ems = np.zeros((n_max, 6), np.int32)
+    # keep the n_max lowest distinct rectangles; when there are more, those that can hold
+    # an l x w x h item (either way round, below H) go first: in a cluttered map the
+    # lowest are narrow gaps that would crowd out every space the item fits in
+    take = np.zeros(n, np.bool_)
     m = 0
+    for holding_pass in range(2):
+        for t in range(n):
+            r = order[t]
+            if m == n_max:
+                break
+            if take[r] or (t > 0 and key[r] == key[order[t - 1]]):
+                continue
+            dx, dy = rects[r, 3] - rects[r, 0], rects[r, 4] - rects[r, 1]
+            holds = rects[r, 2] + h <= H and ((dx >= l and dy >= w) or (dx >= w and dy >= l))
+            if holds == (holding_pass == 0):
+                take[r] = True
+                m += 1
+    ems = np.zeros((n_max, 6), np.int32)
+    k = 0
     for t in range(n):
-        r = order[t]
-        if t > 0 and key[r] == key[order[t - 1]]:
-            continue
-        if m == n_max:
-            break
-        ems[m] = rects[r]
-        m += 1
+        if take[order[t]]:
+            ems[k] = rects[order[t]]
+            k += 1
     return ems, m
 
 
 @njit(cache=True)
 def generate_ems(hm: np.ndarray, H: int, n_max: int):
     """EMS list of a heightmap: (ems (n_max, 6) int32, n valid rows), sorted by (z, y, x)."""
-    return _generate(hm, compress(hm), H, n_max)
+    return _generate(hm, compress(hm), H, n_max, 0, 0, 0)
 
 
 @njit(cache=True)
 def ems_and_mask(hm: np.ndarray, H: int, n_max: int, l: int, w: int, h: int):
     """The Placement Generator and the mask in one pass: (ems, n, mask, rest_z)."""
     blocks = compress(hm)
-    ems, n = _generate(hm, blocks, H, n_max)
+    ems, n = _generate(hm, blocks, H, n_max, l, w, h)
     mask, rest_z = _mask(blocks, H, ems, n, l, w, h)
     return ems, n, mask, rest_z
 

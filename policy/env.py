@@ -17,8 +17,26 @@ from numba import njit
 from policy.dataset import check_items_fit, rs_item_types
 from policy.ems import ems_and_mask
 from policy.errors import InputError
-from policy.observation import N_EMS, Normalization, build_observation, decode_action, normalization_scales
+from policy.observation import (
+    N_EMS,
+    Normalization,
+    Observation,
+    Placement,
+    build_observation,
+    decode_action,
+    normalization_scales,
+)
 from policy.packing import place
+
+
+def apply_action(heightmap: np.ndarray, obs: Observation, action: int) -> tuple[Placement, int]:
+    """One bin's transition: decode `action` of `obs`, place the item on `heightmap` (in place).
+
+    Returns the placement and the item's volume. ValueError if the mask rules the action out.
+    """
+    p = decode_action(obs, action)
+    place(heightmap, p.x, p.y, p.l, p.w, p.z, p.h)
+    return p, p.l * p.w * p.h
 
 
 def default_item_types(bin_size) -> np.ndarray:
@@ -127,7 +145,9 @@ class BatchedPackingEnv:
     not done), "episode_items" (B,) int32 (-1 where not done). An infeasible action raises
     ValueError. With `sequences` (n, len, 3) each new episode takes the next sequence in
     order (env b starts with sequence b); otherwise items are drawn uniformly from
-    `item_types` with a numpy Generator seeded by `seed`.
+    `item_types` with a numpy Generator seeded by `seed`. `get_state()` / `set_state()`
+    snapshot and restore the whole state (checkpoints resume bit-exactly from it);
+    `observation()` is the current obs again.
     """
 
     def __init__(
@@ -174,11 +194,40 @@ class BatchedPackingEnv:
     def _draws(self, k: int) -> np.ndarray:
         return self._rng.integers(0, len(self.item_types), size=(self.num_envs, k))
 
-    def _state(self):
+    def _kernel_args(self):
         return (self.heightmaps, self.bin_size[2], self.items, self.ems_raw, self.ems_count, self._masks, self.rest_z,
                 self._vol, self._count, self._seq_id, self._seq_pos, self.item_types, self.sequences, self._next_seq)
 
-    def _obs(self) -> dict[str, np.ndarray]:
+    # the arrays that decide the future (with the item RNG); their names are the tensor names in
+    # training-state files (policy/checkpoint.py), so renaming one breaks resuming older runs
+    STATE_ARRAYS = ("heightmaps", "items", "ems_raw", "ems_count", "_masks", "rest_z", "_vol", "_count",
+                    "_seq_id", "_seq_pos", "_next_seq")
+
+    def get_state(self) -> dict:
+        """A copy of the state: {"arrays": {name: array}, "rng": the item RNG's bit-generator state}.
+
+        `set_state` of an env built with the same arguments continues exactly from here.
+        """
+        return {"arrays": {k: getattr(self, k).copy() for k in self.STATE_ARRAYS},
+                "rng": self._rng.bit_generator.state}
+
+    def set_state(self, state: dict) -> None:
+        """Continue from `get_state()`; ValueError if an array is missing or has another shape.
+        Array names outside STATE_ARRAYS are ignored (older training states also stored
+        config-derived arrays)."""
+        arrays = state["arrays"]
+        for k in self.STATE_ARRAYS:
+            if k not in arrays:
+                raise ValueError(f"environment state lacks {k!r}")
+            if np.shape(arrays[k]) != getattr(self, k).shape:
+                raise ValueError(f"environment state {k!r} has shape {np.shape(arrays[k])}, "
+                                 f"this environment {getattr(self, k).shape}")
+        for k in self.STATE_ARRAYS:
+            np.copyto(getattr(self, k), arrays[k])
+        self._rng.bit_generator.state = state["rng"]
+
+    def observation(self) -> dict[str, np.ndarray]:
+        """The current observation (what the last reset() or step() returned)."""
         n = self.ems_count
         rows = np.stack([self.items, self.items[:, [1, 0, 2]]], axis=1)
         return {
@@ -191,8 +240,8 @@ class BatchedPackingEnv:
 
     def reset(self) -> dict[str, np.ndarray]:
         self._next_seq[0] = 0
-        _reset_all(self._draws(1)[:, 0], *self._state())
-        return self._obs()
+        _reset_all(self._draws(1)[:, 0], *self._kernel_args())
+        return self.observation()
 
     def step(self, actions: np.ndarray):
         actions = np.ascontiguousarray(actions, dtype=np.int64).reshape(self.num_envs)
@@ -200,11 +249,11 @@ class BatchedPackingEnv:
         done = np.zeros(self.num_envs, np.bool_)
         ep_util = np.zeros(self.num_envs, np.float32)
         ep_items = np.zeros(self.num_envs, np.int32)
-        bad = _step_all(actions, self._draws(2), *self._state(), reward, done, ep_util, ep_items)
+        bad = _step_all(actions, self._draws(2), *self._kernel_args(), reward, done, ep_util, ep_items)
         if bad >= 0:
             raise ValueError(f"env {bad}: action {int(actions[bad])} is infeasible (masked out)")
         info = {"episode_utilization": ep_util, "episode_items": ep_items}
-        return self._obs(), reward, done, info
+        return self.observation(), reward, done, info
 
 
 # ----------------------------------------------------------------------------- gymnasium
@@ -281,10 +330,9 @@ class PackingEnv(gym.Env):
         return self._observe(self._item(0)), {}
 
     def step(self, action: int):
-        p = decode_action(self._obs, action)
-        place(self.heightmap, p.x, p.y, p.l, p.w, p.z, p.h)
-        self.packed_volume += p.l * p.w * p.h
-        reward = p.l * p.w * p.h / float(np.prod(self.bin_size))
+        p, volume = apply_action(self.heightmap, self._obs, action)
+        self.packed_volume += volume
+        reward = volume / float(np.prod(self.bin_size))
         self._t += 1
         item = self._item(self._t)
         exhausted = item is None

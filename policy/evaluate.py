@@ -14,8 +14,8 @@ import numpy as np
 from tqdm import tqdm
 
 from policy.dataset import Dataset
-from policy.observation import build_observation, decode_action
-from policy.packing import place
+from policy.env import apply_action
+from policy.observation import build_observation
 from policy.registry import Policy
 
 
@@ -28,6 +28,7 @@ class EvalResult:
     sta: float  # standard deviation of the final ratio across instances
     num: float  # mean number of packed items
     decision_ms: float  # median per-decision latency
+    exhausted: float  # fraction of instances whose whole sequence was packed (the bin never filled)
     utilizations: np.ndarray
     items_packed: np.ndarray
 
@@ -41,6 +42,7 @@ class EvalResult:
             "sta": self.sta,
             "num": self.num,
             "decision_ms": self.decision_ms,
+            "exhausted": self.exhausted,
         }
 
 
@@ -57,9 +59,7 @@ def pack_instance(policy: Policy, bin_size, sequence: np.ndarray, times: list[fl
             break
         action = policy.select(obs)
         times.append(time.perf_counter() - t0)
-        p = decode_action(obs, action)
-        place(hm, p.x, p.y, p.l, p.w, p.z, p.h)
-        volume += p.l * p.w * p.h
+        volume += apply_action(hm, obs, action)[1]
         packed += 1
     return volume / float(L * W * H), packed
 
@@ -78,6 +78,7 @@ def evaluate(policy: Policy, dataset: Dataset, progress: bool = True) -> EvalRes
         sta=float(utis.std()),
         num=float(nums.mean()),
         decision_ms=float(np.median(times) * 1e3) if times else float("nan"),
+        exhausted=float((nums == dataset.items.shape[1]).mean()),
         utilizations=utis,
         items_packed=nums,
     )

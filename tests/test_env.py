@@ -10,8 +10,9 @@ import math
 import numpy as np
 import pytest
 
-from policy.env import BatchedPackingEnv, PackingEnv
-from policy.observation import N_EMS
+from policy.benchmark import random_feasible_actions
+from policy.env import BatchedPackingEnv, PackingEnv, apply_action
+from policy.observation import N_EMS, build_observation
 
 
 def stable_reference(top: np.ndarray, x, y, l, w, z) -> bool:
@@ -184,8 +185,7 @@ def run(seed):
     obs = env.reset()
     trace = []
     for _ in range(60):
-        m = obs["action_mask"].reshape(6, -1)
-        obs, reward, done, info = env.step((rng.random(m.shape) * m).argmax(1))
+        obs, reward, done, info = env.step(random_feasible_actions(obs["action_mask"], rng))
         trace.append((obs["ems"].copy(), reward, done, info["episode_utilization"]))
     return trace
 
@@ -214,3 +214,63 @@ def test_gymnasium_env():
         total += reward
         steps += 1
     assert steps == 8 and total == pytest.approx(1.0) and env.utilization() == pytest.approx(1.0)
+
+
+def test_set_state_continues_exactly_from_get_state():
+    """Run A 30 steps, snapshot, 40 more; a fresh env B (other seed) from the snapshot, fed the
+    same actions, reproduces A's observations, rewards and episode ends (RNG included)."""
+    a = BatchedPackingEnv(4, seed=2)
+    rng = np.random.default_rng(0)
+    obs = a.reset()
+    for _ in range(30):
+        obs, *_ = a.step(random_feasible_actions(obs["action_mask"], rng))
+    snapshot = a.get_state()
+    a.heightmaps[:] = 0  # the snapshot is a copy, not a view
+    a.set_state(snapshot)
+    b = BatchedPackingEnv(4, seed=99)
+    b.reset()
+    b.set_state(snapshot)
+    obs_b = b.observation()
+    for k in obs:
+        np.testing.assert_array_equal(obs[k], obs_b[k])
+    ends = 0
+    for _ in range(40):
+        actions = random_feasible_actions(obs["action_mask"], rng)
+        obs, ra, da, ia = a.step(actions)
+        obs_b, rb, db, ib = b.step(actions)
+        for k in obs:
+            np.testing.assert_array_equal(obs[k], obs_b[k])
+        np.testing.assert_array_equal(ra, rb)
+        np.testing.assert_array_equal(da, db)
+        np.testing.assert_array_equal(ia["episode_utilization"], ib["episode_utilization"])
+        ends += int(da.sum())
+    assert ends > 0  # new episodes drew their items from the restored RNG
+
+
+def test_set_state_rejects_a_state_of_another_env():
+    small = BatchedPackingEnv(2, seed=0)
+    small.reset()
+    big = BatchedPackingEnv(3, seed=0)
+    with pytest.raises(ValueError, match="shape"):
+        big.set_state(small.get_state())
+    state = small.get_state()
+    del state["arrays"]["heightmaps"]
+    with pytest.raises(ValueError, match="lacks"):
+        small.set_state(state)
+
+
+def test_apply_action_places_and_returns_the_volume():
+    """Hand-worked: a 3x2x2 item rotated onto a 4-high ledge of an otherwise empty 6x6x10 bin."""
+    hm = np.zeros((6, 6), np.int32)
+    hm[:, :3] = 4
+    obs = build_observation(hm, (6, 6, 10), (3, 2, 2))
+    k = next(k for k in range(obs.n_ems) if tuple(obs.ems_raw[k, :3]) == (0, 0, 4))
+    assert obs.action_mask[1, k]
+    placement, volume = apply_action(hm, obs, N_EMS + k)
+    assert volume == 12 and (placement.x, placement.y, placement.z, placement.l, placement.w) == (0, 0, 4, 2, 3)
+    expect = np.zeros((6, 6), np.int32)
+    expect[:, :3] = 4
+    expect[:2, :3] = 6
+    np.testing.assert_array_equal(hm, expect)
+    with pytest.raises(ValueError):
+        apply_action(hm, obs, 2 * N_EMS)

@@ -32,3 +32,25 @@ def test_yaw_error_compares_the_long_axes_modulo_half_a_turn():
     # the first footprint axis is the short one: the long axis is 90 degrees further
     assert _axis_yaw_error(np.pi / 2, _box(-0.3, (0.08, 0.12))) == pytest.approx(0.3)
     assert _axis_yaw_error(0.0, _box(90.0, (0.12, 0.08))) == pytest.approx(90.0)
+
+
+def test_a_box_that_leaves_the_source_bin_without_the_cup_is_a_dropped_box():
+    """Judged against the simulator's truth: a box lying on the floor beside the cell (put
+    there for the test, as if shaken off a picked box) is one `dropped` failure, once."""
+    import mujoco
+
+    from cell.config import CellConfig, PileConfig
+    from cell.episode import Episode
+    from cell.episode_config import EpisodeConfig
+
+    cell_config = CellConfig(pile=PileConfig(min_boxes=4, fill_ratio=0.0))
+    ep = Episode(cell_config, EpisodeConfig(policy="bestfit", noise="none"))
+    assert not ep.judge_lost(0) and not ep.failures
+    cell = ep.cell
+    qadr = cell.model.jnt_qposadr[cell.model.body_jntadr[cell.box_bodies[2]]]
+    cell.data.qpos[qadr: qadr + 3] = (0.4, -0.1, 0.1)  # between the station and the packing bin
+    mujoco.mj_forward(cell.model, cell.data)
+    assert ep.judge_lost(1)
+    assert [(f.item, f.kind) for f in ep.failures] == [(1, "dropped")] and "box 2" in ep.failures[0].detail
+    assert not ep.judge_lost(2) and len(ep.failures) == 1  # counted once
+    ep.cameras.close()

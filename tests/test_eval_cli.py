@@ -68,3 +68,39 @@ def test_bench_env_json():
     assert r.returncode == 0, r.stderr
     result = json.loads(r.stdout.strip().splitlines()[-1])
     assert result["bin"] == [10, 10, 10] and result["steps"] > 0 and result["steps_per_s"] > 0
+
+
+def test_eval_on_the_real_cell_grid(capsys):
+    """`--bin-size 80 52 30 --item-scale 3`: the packed volume is that of the first Num items of
+    the sequence times 27 (so the items really were scaled), in the 80 x 52 x 30 bin."""
+    from cell.cli import main
+    from policy.dataset import load_dataset
+
+    assert main(["eval", "--policy", "bestfit", "--bin-size", "80", "52", "30", "--item-scale", "3",
+                 "--instances", "1", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert result["bin"] == [80, 52, 30] and result["instances"] == 1
+    seq = load_dataset().items[0]
+    packed = int(result["num"])
+    assert 0 < packed <= len(seq) and result["exhausted"] == float(packed == len(seq))
+    assert result["uti"] * 80 * 52 * 30 == pytest.approx(27 * int(np.prod(seq[:packed], axis=1).sum()))
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--item-scale", "3"], "--item-scale needs --bin-size"),
+        (["--bin-scale", "3", "--item-scale", "3"], "--item-scale needs --bin-size"),
+        (["--bin-size", "80", "52", "30", "--item-scale", "0"], "item scale must be a positive integer"),
+        (["--bin-size", "10", "10", "10", "--item-scale", "3"], "does not fit"),
+        (["--bin-scale", "3", "--bin-size", "80", "52", "30"], "not allowed with"),
+    ],
+)
+def test_bad_bin_and_item_scale_combinations(capsys, args, message):
+    from cell.cli import main
+
+    try:
+        rc = main(["eval", "--policy", "bestfit", "--instances", "1", *args])
+    except SystemExit as exc:  # argparse's own rejections (already one line, exit 2)
+        rc = exc.code
+    assert message in rejection_line(rc, capsys.readouterr().err, args)

@@ -13,6 +13,7 @@ from perception.noise import (
     noisy_depth,
     sample_calibration_error,
 )
+from perception.surface import stereo_noise_coefficient
 from policy.errors import InputError
 
 INTR = Intrinsics.from_fovy(40.0, 320, 240)
@@ -32,6 +33,17 @@ def test_depth_noise_grows_with_the_square_of_distance():
         d = noisy_depth(np.full((240, 320), z, np.float32), INTR.fx, cfg, rng)
         assert np.std(d - z) == pytest.approx(2e-3 * z * z, rel=0.03)
         assert abs(np.mean(d - z)) < 1e-4
+
+
+def test_the_stereo_noise_coefficient_is_read_off_the_frame():
+    """Perception's own estimate of k in sigma_z = k z^2, from a frame with steps and dropouts."""
+    depth = np.tile(np.linspace(0.7, 1.1, 320, dtype=np.float32), (240, 1))
+    depth[60:180, 40:160] = 0.6  # a near block: its edges are outliers to the estimate
+    assert stereo_noise_coefficient(depth) < 1e-4
+    cfg = NoiseConfig(depth_sigma_z2_per_m=4.5e-3, depth_quantum_m=0.001, missing_rate=0.05)
+    noisy = noisy_depth(depth, INTR.fx, cfg, np.random.default_rng(0))
+    assert stereo_noise_coefficient(noisy) == pytest.approx(4.5e-3, rel=0.1)
+    assert stereo_noise_coefficient(np.zeros((240, 320), np.float32)) == 0.0
 
 
 def test_quantization_and_random_dropouts():

@@ -10,6 +10,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks import perception_scenes as ps  # noqa: E402
+from benchmarks.perception_report import pick_errors  # noqa: E402
 from cell.cameras import CameraRenderer  # noqa: E402
 from perception.noise import SensorNoise, noise_profile  # noqa: E402
 from perception.picking import PickConfig, choose_pick  # noqa: E402
@@ -41,7 +42,9 @@ def tilted_scene(tilt_deg: float, yaw: float):
     return grid, frame, data.geom_xpos[g].copy(), data.geom_xmat[g].reshape(3, 3).copy()
 
 
-@pytest.mark.parametrize("tilt_deg, yaw, noise", [(25.0, 0.4, "none"), (30.0, -0.7, "nominal")])
+# under `high` the calibration moves the seen face ~8 mm sideways, 3.7 mm off a face tilted
+# 25 deg, unless the frame is registered on the rim sideways too (perception.rim_shift)
+@pytest.mark.parametrize("tilt_deg, yaw, noise", [(25.0, 0.4, "none"), (30.0, -0.7, "nominal"), (25.0, 0.4, "high")])
 def test_a_tilted_top_face_is_picked_square_on(tilt_deg, yaw, noise):
     grid, frame, pos, R = tilted_scene(tilt_deg, yaw)
     res = choose_pick(SensorNoise(noise_profile(noise), 3).frame(frame), grid, CFG)
@@ -63,12 +66,12 @@ def test_a_face_tilted_beyond_the_limit_is_not_picked():
     assert any("tilted" in f.rejected for f in res.faces)
 
 
-@pytest.mark.parametrize("seed", [0, 1, 3])
-def test_under_nominal_noise_the_pick_is_on_the_highest_box_top(seed):
+@pytest.mark.parametrize("seed, noise", [(0, "nominal"), (1, "nominal"), (3, "nominal"), (0, "high"), (1, "high"), (3, "high")])
+def test_under_noise_the_pick_is_on_the_highest_box_top(seed, noise):
     grid = source_grid(0.2 * seed)
     boxes = ps.random_bin_boxes(np.random.default_rng(seed), grid, 12)
     frame, truth = render(grid, boxes)
-    res = choose_pick(SensorNoise(noise_profile("nominal"), seed).frame(frame), grid, CFG)
+    res = choose_pick(SensorNoise(noise_profile(noise), seed).frame(frame), grid, CFG)
     assert res.ok, res.reason
     p = grid.pose.inverse().apply(res.target.position)
     i = box_under(p, truth, tol=0.004)
@@ -76,3 +79,9 @@ def test_under_nominal_noise_the_pick_is_on_the_highest_box_top(seed):
     assert truth[i].top >= max(b.top for b in truth) - 0.005
     q = ps.yaw_matrix(truth[i].yaw).T @ (p - truth[i].center)
     assert np.all(np.abs(q[:2]) <= truth[i].half[:2] - CFG.cup_radius_m + 3e-3)
+
+
+def test_a_rim_fit_that_rejects_every_point_leaves_the_frame_unlevelled():
+    """Report scene 77 under `high`: the rim fit's outlier rejection (1 mm depth unit) keeps no
+    point; levelling on it would lift the whole frame by the bin's depth."""
+    assert pick_errors(77)["high"]["on_face"]

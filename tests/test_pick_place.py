@@ -62,7 +62,7 @@ def test_twenty_cycles_land_where_commanded():
 
 
 
-@pytest.mark.parametrize("abort_load", [0.8, 0.01])
+@pytest.mark.parametrize("abort_load", [CellConfig().motion.lift_abort_load, 0.01])
 def test_lift_out_of_the_pile_is_guarded_by_the_cup_load(abort_load):
     """The default pile's first pickable box comes out well within the cup's rating; with
     a guard that trips on any load the box is put back where it was and let go, not dropped."""
@@ -71,7 +71,7 @@ def test_lift_out_of_the_pile_is_guarded_by_the_cup_load(abort_load):
     cell = Cell(cfg, seed=2)
     box = cell.true_pick_candidates()[0]
     outcome = cell.pick(box.index, box.top_center, box.yaw, box.up)
-    if abort_load == 0.8:
+    if abort_load == CellConfig().motion.lift_abort_load:
         assert outcome.ok and cell.held == box.index, outcome
         assert 0 < outcome.max_pull <= abort_load * cfg.suction.max_force
         assert outcome.max_moment <= abort_load * cfg.suction.max_moment
@@ -82,3 +82,34 @@ def test_lift_out_of_the_pile_is_guarded_by_the_cup_load(abort_load):
         cell.settle(1.0)
         after = cell.true_box(box.index)
         assert after.location == "source" and np.linalg.norm(after.pos - box.pos) < 0.01
+
+
+def test_put_back_returns_the_box_to_where_it_was_picked():
+    """A re-grasp: the box goes back into the pile near where it was picked (kept off the
+    walls by half the largest box) and the cup lets go of it."""
+    cfg = CellConfig()
+    cell = Cell(cfg, seed=2)
+    box = next(b for b in cell.true_pick_candidates() if b.tilt_deg < 2.0)
+    assert cell.pick(box.index, box.top_center, box.yaw, box.up).ok
+    cell.present_at_station()
+    assert cell.put_back(box.top_center, box.yaw) is None
+    assert cell.held is None
+    cell.settle(1.0)
+    after = cell.true_box(box.index)
+    assert after.location == "source" and after.speed < 0.001
+    shift = cfg.pile.max_edge / 2 + 0.01  # at most, towards the bin's middle
+    assert np.linalg.norm(after.top_center[:2] - box.top_center[:2]) < shift + 0.03
+    assert after.bottom_center[2] < box.top_center[2]  # lowered into the pile, not dropped onto it
+
+
+def test_approach_turns_towards_vertical_only_as_far_as_the_cup_seals():
+    from cell.sim import APPROACH_TILT_TOLERANCE_DEG, _tilt_towards_vertical
+
+    normal = np.array([np.sin(np.deg2rad(20.0)), 0.0, np.cos(np.deg2rad(20.0))])
+    turned = _tilt_towards_vertical(normal, np.deg2rad(20.0), np.deg2rad(APPROACH_TILT_TOLERANCE_DEG))
+    assert np.isclose(np.linalg.norm(turned), 1.0) and turned[1] == 0.0 and turned[0] > 0
+    assert np.isclose(np.rad2deg(np.arccos(turned[2])), 20.0 - APPROACH_TILT_TOLERANCE_DEG)
+    assert APPROACH_TILT_TOLERANCE_DEG < CellConfig().suction.max_tilt_deg
+    cell = Cell(CellConfig(), seed=0)
+    box = cell.true_pick_candidates()[0]  # a face the wrist reaches square-on keeps its normal
+    np.testing.assert_allclose(cell.approach(box.top_center, box.yaw, box.up), box.up / np.linalg.norm(box.up))

@@ -1,11 +1,17 @@
-"""`gopt-cell eval`: a packing policy on a fixed dataset file (Uti, Sta, Num, decision ms)."""
+"""`gopt-cell eval`: a packing policy on a fixed dataset file (Uti, Sta, Num, decision ms).
+
+The bin: the file's own (default), `--bin-scale S` (Bin-10 S: bin and items times S, the
+paper's Table II), or `--bin-size L W H` with `--item-scale K` (items times K, default 1).
+The real cell's grid is `--bin-size 80 52 30 --item-scale 3`: the Bin-30 items
+{3, 6, .., 15}^3 in the 80 x 52 x 30 packing bin (SPEC §4), the same 1000 sequences.
+"""
 
 from __future__ import annotations
 
 import argparse
 import sys
 
-from policy.dataset import DEFAULT_DATASET, load_dataset
+from policy.dataset import DEFAULT_DATASET, Dataset, load_dataset
 from policy.errors import InputError
 from policy.evaluate import evaluate
 from policy.registry import POLICY_NAMES, make_policy
@@ -19,17 +25,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--dataset", default=str(DEFAULT_DATASET), help="dataset .npz (default: shipped rs10_test)")
     size = parser.add_mutually_exclusive_group()
     size.add_argument("--bin-scale", type=int, default=1, help="multiply the bin and every item by S (Bin-10 S)")
-    size.add_argument("--bin-size", type=int, nargs=3, metavar=("L", "W", "H"), help="another bin, items unscaled")
+    size.add_argument("--bin-size", type=int, nargs=3, metavar=("L", "W", "H"),
+                      help="another bin; items scaled by --item-scale (the real cell: 80 52 30 --item-scale 3)")
+    parser.add_argument("--item-scale", type=int, default=None, help="with --bin-size: multiply every item by K")
     parser.add_argument("--instances", type=int, default=None, help="evaluate the first N instances")
     parser.add_argument("--json", action="store_true", help="print the result as one JSON line")
 
 
-def run(args: argparse.Namespace) -> int:
+def eval_dataset(args: argparse.Namespace) -> Dataset:
+    """The dataset file in the bin the flags ask for."""
+    if args.item_scale is not None and args.bin_size is None:
+        raise InputError("--item-scale needs --bin-size L W H (--bin-scale S scales the bin and the items together)")
     dataset = load_dataset(args.dataset)
     if args.bin_size is not None:
-        dataset = dataset.with_bin(args.bin_size)
-    else:
-        dataset = dataset.scaled(args.bin_scale)
+        return dataset.with_bin(args.bin_size, item_scale=1 if args.item_scale is None else args.item_scale)
+    return dataset.scaled(args.bin_scale)
+
+
+def run(args: argparse.Namespace) -> int:
+    dataset = eval_dataset(args)
     if args.instances is not None:
         if args.instances > len(dataset.items):
             raise InputError(f"--instances {args.instances} exceeds the {len(dataset.items)} in {args.dataset}")

@@ -1,0 +1,37 @@
+"""Sideways bin registration from the rim's top band, on hand-made point sets."""
+
+import numpy as np
+import pytest
+
+from perception.rim_shift import RimShiftConfig, rim_shift
+
+L, W, H, T = 0.6, 0.45, 0.3, 0.008  # inner size and wall thickness of the default source bin
+
+
+def scene(shift, noise_m=0.0, dropout=0.0, seed=0):
+    """(3, N, 1) points: the bin's rim top (z = H, the wall band), a floor and a box top at
+    rim height against the wall at x = 0 (which must not pull the estimate), all moved by
+    `shift` sideways; a fraction `dropout` of them missing."""
+    rng = np.random.default_rng(seed)
+    u = np.arange(-T - 0.02, L + T + 0.02, 0.0015)
+    v = np.arange(-T - 0.02, W + T + 0.02, 0.0015)
+    x, y = (a.ravel() for a in np.meshgrid(u, v, indexing="ij"))
+    on_rim = ((x > -T) & (x < L + T) & (y > -T) & (y < W + T)) & ~((x > 0) & (x < L) & (y > 0) & (y < W))
+    box = (x > 0) & (x < 0.1) & (y > 0.1) & (y < 0.2)
+    z = np.where(on_rim | box, H, np.where((x > 0) & (x < L) & (y > 0) & (y < W), 0.0, -0.6))
+    z = z + noise_m * rng.standard_normal(z.shape)
+    z[rng.random(z.shape) < dropout] = np.nan
+    xyz = np.stack([x + shift[0], y + shift[1], z]).astype(np.float32)[:, :, None]
+    return xyz, np.zeros(xyz.shape[1:], dtype=bool)
+
+
+@pytest.mark.parametrize("shift", [(0.0, 0.0), (0.004, -0.007), (-0.012, 0.009)])
+def test_the_rim_gives_the_frames_sideways_error(shift):
+    xyz, steep = scene(shift, noise_m=0.001, dropout=0.3)
+    np.testing.assert_allclose(rim_shift(xyz, steep, (L, W, H), RimShiftConfig(wall_thickness_m=T)), shift, atol=0.0008)
+
+
+def test_no_rim_in_view_means_no_correction():
+    xyz, steep = scene((0.005, 0.005))
+    xyz[2] = 0.0  # nothing at rim height
+    assert np.array_equal(rim_shift(xyz, steep, (L, W, H)), [0.0, 0.0])
