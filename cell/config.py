@@ -143,6 +143,10 @@ class MotionConfig:
     slow_distance: float = 0.03
     clearance: float = 0.05  # carried box bottom above every rim on transfers
     release_gap: float = 0.002  # box bottom above its target when the weld opens
+    # m a placed box keeps from the packing bin's walls, whatever the plan: the in-hand offset
+    # error under `nominal` reaches 3 mm, the placement error 1-2 mm (with 3 mm, 1 of 11
+    # buffer-0 episodes still hit a wall with 50 N)
+    wall_clearance: float = 0.004
     # m from the up-looking camera to the bottom face of the largest box. The worst in-hand
     # pose (a 16 cm square face held with the cup at a corner: centre 6 cm off along both
     # axes) reaches 0.2 m from the optical axis; at 0.40 m a 60 deg fovy sees 0.23 m
@@ -171,6 +175,7 @@ class MotionConfig:
         _require(0 < self.lift_abort_load < 1, f"motion.lift_abort_load {self.lift_abort_load} outside (0, 1)")
         _require(self.attach_dwell >= 0.05, f"motion.attach_dwell {self.attach_dwell} s: the seal needs >= 0.05 s")
         _require(0 <= self.release_gap <= 0.02, f"motion.release_gap {self.release_gap} m outside [0, 0.02]")
+        _require(0 <= self.wall_clearance <= 0.02, f"motion.wall_clearance {self.wall_clearance} m outside [0, 0.02]")
 
 
 @dataclass(frozen=True)

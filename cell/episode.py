@@ -260,7 +260,8 @@ class Episode:
         before = {j: self.cell.true_box(j).pos.copy() for j in self.placed}
         # measure_box's yaw is in the cup's xy plane, whose y axis is the world's yaw - 90 deg
         grasp = Grasp(offset=np.array([m.offset[0], m.offset[1], m.height]), yaw=-m.yaw, footprint=(m.length, m.width))
-        outcome = self.cell.place(plan.target, plan.yaw, grasp)
+        target = self.cell.off_the_walls(plan.target, plan.yaw, grasp)
+        outcome = self.cell.place(target, plan.yaw, grasp)
         if outcome.failure == "ik":  # the box is still in the hand: not placed, nothing to judge
             self.failures.append(Failure(item, "ik", f"place: {outcome.detail}"))
             return "failure"
@@ -279,8 +280,8 @@ class Episode:
             "dim_error_mm": _mm(max(abs(a - b) for a, b in zip((m.length, m.width, m.height), true_dims))),
             "cells": list(cells),
             "plan": {k: getattr(plan.placement, k) for k in ("x", "y", "z", "rotated")},
-            "target_mm": [_mm(v) for v in plan.target], "final_mm": [_mm(v) for v in final.bottom_center],
-            "placement_error_mm": _mm(np.linalg.norm(final.bottom_center[:2] - plan.target[:2])),
+            "target_mm": [_mm(v) for v in target], "final_mm": [_mm(v) for v in final.bottom_center],
+            "placement_error_mm": _mm(np.linalg.norm(final.bottom_center[:2] - target[:2])),
             "yaw_error_deg": _axis_yaw_error(plan.yaw, final),
             "heightmap_error_mm": {"mean": _mm(hm_err.mean()), "max": _mm(hm_err.max())},
             "max_contact_n": round(outcome.max_contact_force, 3),

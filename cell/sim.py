@@ -534,6 +534,18 @@ class Cell:
         self._hold(mc.release_dwell, None)
         return self._line(self._current_pose(), above, mc.max_tcp_speed)
 
+    def off_the_walls(self, target: np.ndarray, yaw: float, grasp: Grasp) -> np.ndarray:
+        """`target` moved, where it is closer, to `motion.wall_clearance` from the packing
+        bin's walls: a box lowered flush against a wall scrapes down it (hundreds of N) at
+        the slightest placement or measurement error. A plan's footprint touches a wall
+        whenever it starts in the first cell (the grid spans the whole inner bin)."""
+        frame = self.packing_bin_frame()
+        half = 0.5 * footprint_extent_xy(grasp.footprint, yaw) + self.config.motion.wall_clearance
+        lo, hi = frame.origin[:2] + half, frame.origin[:2] + frame.inner_size[:2] - half
+        out = np.array(target, dtype=float)
+        out[:2] = np.where(lo <= hi, np.clip(out[:2], lo, hi), out[:2])
+        return out
+
     def place(self, target: np.ndarray, yaw: float, grasp: Grasp) -> PlaceOutcome:
         """Put the held box's bottom-face centre at `target` (world) with box yaw `yaw`, release, retreat."""
         t0, mc = self.data.time, self.config.motion

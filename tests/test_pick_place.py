@@ -113,3 +113,22 @@ def test_approach_turns_towards_vertical_only_as_far_as_the_cup_seals():
     cell = Cell(CellConfig(), seed=0)
     box = cell.true_pick_candidates()[0]  # a face the wrist reaches square-on keeps its normal
     np.testing.assert_allclose(cell.approach(box.top_center, box.yaw, box.up), box.up / np.linalg.norm(box.up))
+
+
+def test_placements_keep_the_wall_clearance_whatever_the_plan():
+    """A target whose footprint touches a wall moves in to `motion.wall_clearance` from it;
+    one already clear of the walls is left alone (hand-worked)."""
+    from cell.config import PileConfig
+    from cell.sim import Grasp
+
+    cfg = CellConfig(pile=PileConfig(min_boxes=2, fill_ratio=0.0))
+    cell = Cell(cfg, seed=0)
+    frame = cell.packing_bin_frame()
+    grasp = Grasp(offset=np.zeros(3), yaw=0.0, footprint=(0.10, 0.08))
+    c = cfg.motion.wall_clearance
+    flush = frame.origin + np.array([0.05, 0.04, 0.0])  # footprint against the x = 0 and y = 0 walls
+    np.testing.assert_allclose(cell.off_the_walls(flush, 0.0, grasp), flush + [c, c, 0.0])
+    turned = frame.origin + np.array([0.04, frame.inner_size[1] - 0.05, 0.0])  # rotated 90 deg, at x = 0 and y = W
+    np.testing.assert_allclose(cell.off_the_walls(turned, np.pi / 2, grasp), turned + [c, -c, 0.0])
+    middle = frame.origin + np.array([0.2, 0.15, 0.0])
+    np.testing.assert_array_equal(cell.off_the_walls(middle, 0.0, grasp), middle)
