@@ -33,6 +33,7 @@ from cell.failures import OUTCOME_KINDS, judge_placement
 from cell.ground_truth import true_heightmap, true_utilization
 from cell.records import EpisodeRecord, Failure, Stat
 from cell.sim import Cell, Grasp, TrueBox
+from cell.support import stands, support_map
 from cell.video import EpisodeRecorder, VideoOutput, VideoSettings
 from perception.camera import DepthFrame, Pose
 from perception.heightmap import BinGrid, build_heightmap, close_gaps
@@ -42,7 +43,7 @@ from perception.picking import choose_pick
 from policy.observation import Observation, Placement, build_observation, decode_action
 from policy.registry import make_policy
 
-PICK_ATTEMPTS = 5  # faces tried when the cup does not seal, before the pile counts as unpickable
+PICK_ATTEMPTS = 8  # faces tried when the cup does not seal, before the pile counts as unpickable
 RETRY_DISTANCE_M = 0.03  # a retry picks at least this far from a point that did not seal
 CELL_TOL = 1e-6  # metres -> cells rounds up; only float noise on an exact multiple is forgiven
 # the ways an episode ends as planned; stopping because perception cannot go on
@@ -84,6 +85,7 @@ class Plan:
     target: np.ndarray  # bottom-face centre, world
     yaw: float  # of the measured long axis, world
     decision_ms: float
+    rejected: int  # choices of the policy the measured support would not have carried
 
 
 @dataclass(frozen=True)
@@ -184,11 +186,10 @@ class Episode:
             if outcome.ok:
                 self.pick_load = {"pull_n": round(outcome.max_pull, 3), "moment_nm": round(outcome.max_moment, 3)}
                 return outcome.box, Picked(point, target.yaw + err.dyaw, (target.position, whole_face)), ""
-            # out of reach on the way down (nothing in the cup) is a face to leave out, like a
-            # stuck box; out of reach with the box in the cup, or a drop, fails the episode
-            if outcome.failure == "drop" or (outcome.failure == "ik" and outcome.box is not None):
-                kind = OUTCOME_KINDS[outcome.failure]
-                self.failures.append(Failure(len(self.items), kind, f"pick: {outcome.detail}"))
+            # out of reach (the box, if sealed, put back) is a face to leave out, like a stuck
+            # box; a drop fails the episode
+            if outcome.failure == "drop":
+                self.failures.append(Failure(len(self.items), "dropped", f"pick: {outcome.detail}"))
                 return None, None, "failure"
             failed.append((target.position, whole_face if outcome.failure in ("stuck", "ik") else RETRY_DISTANCE_M))
             why = outcome.detail
@@ -206,15 +207,24 @@ class Episode:
         return to_cells(m.length + 2 * b, cell), to_cells(m.width + 2 * b, cell), to_cells(m.height, cell)
 
     def plan(self, heightmap: np.ndarray, cells: tuple[int, int, int]) -> tuple[Observation, Plan | None]:
+        """The policy's choice on the measured heightmap; a choice the measured support would
+        not carry (`cell.support`) is masked out and the policy asked again."""
         t = time.perf_counter()
         obs = build_observation(heightmap, self.bin_size, cells)
-        if not obs.action_mask.any():
-            return obs, None
-        p = decode_action(obs, self.policy.select(obs))
-        decision_ms = 1000.0 * (time.perf_counter() - t)
-        c = self.frame.cell
-        target = self.frame.origin + np.array([(p.x + p.l / 2) * c, (p.y + p.w / 2) * c, p.z * c])
-        return obs, Plan(p, target, np.pi / 2 if p.rotated else 0.0, decision_ms)
+        support = support_map(heightmap, self.cfg.support_erosion_cells)
+        rejected = 0
+        while obs.action_mask.any():
+            action = self.policy.select(obs)
+            p = decode_action(obs, action)
+            if stands(support, p, self.cfg.support_margin_cells):
+                decision_ms = 1000.0 * (time.perf_counter() - t)
+                c = self.frame.cell
+                target = self.frame.origin + np.array([(p.x + p.l / 2) * c, (p.y + p.w / 2) * c, p.z * c])
+                return obs, Plan(p, target, np.pi / 2 if p.rotated else 0.0, decision_ms, rejected)
+            mask = obs.action_mask.copy()
+            mask.flat[action] = False
+            obs, rejected = replace(obs, action_mask=mask), rejected + 1
+        return obs, None
 
     # ------------------------------------------------------------------ judging
     def show_status(self, item: int) -> None:
@@ -287,6 +297,7 @@ class Episode:
             "max_contact_n": round(outcome.max_contact_force, 3),
             "pick_load": self.pick_load,
             "decision_ms": round(plan.decision_ms, 3),
+            "plans_rejected": plan.rejected,
             "failures": [f.kind for f in failures],
         })
         return "failure" if failures else None

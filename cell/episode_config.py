@@ -31,11 +31,17 @@ class EpisodeConfig:
     displacement_limit_mm: float = 10.0  # a placed neighbour moved more than this
     rim_margin_mm: float = 5.0  # tolerated overhang past the walls or above the rim
     settle_s: float = 1.5  # longest extra wait for the bin to come to rest after a release
+    # The cell's own check of the policy's choice (cell.support): the footprint centre must
+    # lie this far inside the support measured on the heightmap eroded by `support_erosion_cells`
+    support_margin_cells: float = 0.5
+    support_erosion_cells: int = 1
 
     def __post_init__(self) -> None:
         """InputError for values no experiment means."""
         if not (math.isfinite(self.buffer_cm) and 0.0 <= self.buffer_cm <= MAX_BUFFER_CM):
             raise InputError(f"buffer must be between 0 and {MAX_BUFFER_CM:g} cm, got {self.buffer_cm:g}")
+        if not (math.isfinite(self.support_margin_cells) and self.support_margin_cells >= 0) or self.support_erosion_cells < 0:
+            raise InputError("episode.support_margin_cells and support_erosion_cells must be >= 0")
         if self.max_items < 0:
             raise InputError(f"max items must be positive (0: no cap), got {self.max_items}")
         for f in fields(self):

@@ -135,7 +135,7 @@ class BinFrame:
 class PickOutcome:
     ok: bool
     box: int | None  # the box actually held (the cup seals on what it touches)
-    failure: str | None  # "ik", "no_contact", "no_seal", "stuck" (put back: try another), "drop"
+    failure: str | None  # "ik", "no_contact", "no_seal", "stuck" (ik and stuck: put back, try another), "drop"
     detail: str = ""
     duration_s: float = 0.0
     max_pull: float = 0.0  # N, largest pull on the cup while lifting the box out
@@ -374,7 +374,7 @@ class Cell:
             return PickOutcome(False, None, "drop", mon.dropped, self.data.time - t0, *load)
         if failure:
             kind, why = failure
-            return PickOutcome(False, seal.box if kind == "ik" else None, kind, why, self.data.time - t0, *load)
+            return PickOutcome(False, None, kind, why, self.data.time - t0, *load)
         return PickOutcome(True, seal.box, None, detail, self.data.time - t0, *load)
 
     def _lift_out(self, point: np.ndarray, up: np.ndarray, yaw: float, mon: _Monitor) -> tuple[str, str] | None:
@@ -412,17 +412,19 @@ class Cell:
             failure = self._line(a, b, speed, monitor=mon, stop=overloaded)
             if failure or loads or mon.dropped:
                 break
-        if loads and not mon.dropped:
+        if (loads or failure) and not mon.dropped:
             box = self.suction.held
-            # a seal that breaks on the way back down only lets go a little early: the box
-            # is put back into the pile either way
+            # a box stuck in the pile or one the arm cannot lift along this path goes back where
+            # it was; a seal that breaks on the way back down only lets go a little early
             self._line(self._current_pose(), start, mc.lift_speed, monitor=_Monitor())
             if self.suction.held is not None:
                 self.suction.release()
             self._hold(mc.release_dwell, _Monitor())
             self._line(self._current_pose(), lifted, mc.max_tcp_speed)
+            if failure:
+                return "ik", f"lifting box {box}: {failure}; put back"
             return "stuck", f"box {box} loaded the cup with {loads[0][0]:.0f} N, {loads[0][1]:.2f} N m lifting it; put back"
-        return None if failure is None else ("ik", failure)
+        return None
 
     def _lift_poses(self, start: np.ndarray, up: np.ndarray, yaw: float) -> tuple[TcpPose, TcpPose]:
         """Where a lift out of the pile goes from the cup at `start`: `lift_distance` out
