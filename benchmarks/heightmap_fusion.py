@@ -8,7 +8,7 @@ truth (beyond the rounding margin and `TAU_M` at box edges) is reported for the 
 view (the centred camera) and for all views fused, on the same scenes, under each noise
 profile; and the time of one view's and of the fused heightmap (wall and thread CPU).
 
-    MUJOCO_GL=egl .venv/bin/python -m benchmarks.heightmap_fusion --scenes 20 --json
+    MUJOCO_GL=egl .venv/bin/python -m benchmarks.heightmap_fusion --scenes 20 [--json]
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ from perception.camera import DepthFrame
 from perception.heightmap import BinGrid, HeightmapConfig, build_heightmap, heights_to_cells
 from perception.noise import SensorNoise, noise_profile
 
-TAU_M = {"none": 0.002, "nominal": 0.004}  # box edges this close to a cell may read either way
+TAU_M = {"none": 0.002, "nominal": 0.004, "high": 0.008}  # box edges this close to a cell may read either way
 FUSED_VIEWS = ("packing", "packing_left", "packing_right")  # the cell's packing-bin cameras, centred one first
 
 
@@ -126,7 +126,7 @@ def _shares(res, scene: FusionScene, profile: str) -> dict[str, float]:
             "occluded": float(res.occluded.mean())}
 
 
-def compare(n_scenes: int, profiles: tuple[str, ...] = ("none", "nominal")) -> dict:
+def compare(n_scenes: int, profiles: tuple[str, ...] = ("none", "nominal", "high")) -> dict:
     cfg = HeightmapConfig()
     out: dict = {"views": list(FUSED_VIEWS), "scenes": n_scenes}
     scenes = [render_scene(s) for s in range(n_scenes)]
@@ -167,7 +167,7 @@ def main() -> None:
         return
     print(f"views {res['views']}, {res['scenes']} scenes; heightmap (nominal frames, median, one core) "
           f"{res['single_ms']} ms ({res['single_cpu_ms']} ms CPU) one view, {res['fused_ms']} ms ({res['fused_cpu_ms']} ms CPU) fused")
-    for profile in ("none", "nominal"):
+    for profile in ("none", "nominal", "high"):
         for k in ("single", "fused"):
             r = res[profile][k]
             print(f"{profile:8s} {k:7s} over-read {100 * r['over_read']['mean']:5.2f}% (max {100 * r['over_read']['max']:5.2f}%)"

@@ -206,9 +206,10 @@ class Episode:
         b, cell = self.cfg.buffer_cm / 100.0, self.frame.cell
         return to_cells(m.length + 2 * b, cell), to_cells(m.width + 2 * b, cell), to_cells(m.height, cell)
 
-    def plan(self, heightmap: np.ndarray, cells: tuple[int, int, int]) -> tuple[Observation, Plan | None]:
+    def plan(self, heightmap: np.ndarray, cells: tuple[int, int, int], tolerance_cells: int = 0) -> tuple[Observation, Plan | None]:
         """The policy's choice on the measured heightmap; a choice the measured support would
-        not carry (`cell.support`) is masked out and the policy asked again."""
+        not carry (`cell.support`, cells within `tolerance_cells` below carrying) is masked
+        out and the policy asked again."""
         t = time.perf_counter()
         obs = build_observation(heightmap, self.bin_size, cells)
         support = support_map(heightmap, self.cfg.support_erosion_cells)
@@ -216,7 +217,7 @@ class Episode:
         while obs.action_mask.any():
             action = self.policy.select(obs)
             p = decode_action(obs, action)
-            if stands(support, p, self.cfg.support_margin_cells):
+            if stands(support, p, self.cfg.support_margin_cells, tolerance_cells):
                 decision_ms = 1000.0 * (time.perf_counter() - t)
                 c = self.frame.cell
                 target = self.frame.origin + np.array([(p.x + p.l / 2) * c, (p.y + p.w / 2) * c, p.z * c])
@@ -261,7 +262,7 @@ class Episode:
         hm_err = np.abs(hm.heightmap * self.frame.cell - true_heightmap(self.cell.true_boxes(), self.frame))
         planned_on = close_gaps(hm.heightmap, self.heightmap_config.close_gaps_cells, self.bin_size[2])
         cells = self.item_cells(m)
-        obs, plan = self.plan(planned_on, cells)
+        obs, plan = self.plan(planned_on, cells, self.cfg.support_noisy_tolerance_cells if hm.noisy else 0)
         if self.recorder is not None:
             chosen = None if plan is None else (plan.placement.x, plan.placement.y, plan.placement.l, plan.placement.w)
             self.recorder.set_plan(packing[0].depth, planned_on, self.bin_size[2], obs.ems_raw[: obs.n_ems], chosen)

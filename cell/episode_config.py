@@ -35,13 +35,14 @@ class EpisodeConfig:
     # lie this far inside the support measured on the heightmap eroded by `support_erosion_cells`
     support_margin_cells: float = 0.5
     support_erosion_cells: int = 1
+    support_noisy_tolerance_cells: int = 1  # on a noisy heightmap, cells this close below carry too
 
     def __post_init__(self) -> None:
         """InputError for values no experiment means."""
         if not (math.isfinite(self.buffer_cm) and 0.0 <= self.buffer_cm <= MAX_BUFFER_CM):
             raise InputError(f"buffer must be between 0 and {MAX_BUFFER_CM:g} cm, got {self.buffer_cm:g}")
-        if not (math.isfinite(self.support_margin_cells) and self.support_margin_cells >= 0) or self.support_erosion_cells < 0:
-            raise InputError("episode.support_margin_cells and support_erosion_cells must be >= 0")
+        if not (math.isfinite(self.support_margin_cells) and self.support_margin_cells >= 0) or min(self.support_erosion_cells, self.support_noisy_tolerance_cells) < 0:
+            raise InputError("episode.support_margin_cells, support_erosion_cells and support_noisy_tolerance_cells must be >= 0")
         if self.max_items < 0:
             raise InputError(f"max items must be positive (0: no cap), got {self.max_items}")
         for f in fields(self):

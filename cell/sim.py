@@ -508,15 +508,15 @@ class Cell:
 
     def put_back(self, point: np.ndarray, yaw: float) -> str | None:
         """Lower the held box back into the pile where it was picked (the cup down to `point`,
-        tool yaw `yaw`, but at least half the largest box from the walls: a box that came
-        from against a wall would land on its top edge) until the pile carries it, let go
-        and rise again: a re-grasp, when the box hangs too askew on the cup to be measured.
-        Returns an IK failure message, or None."""
+        tool yaw `yaw`, but at least the largest box's edge from the walls: the box hangs
+        askew, up to half its diagonal off the cup, and one set down on the heap next to a
+        wall slid over the rim) until the pile carries it, let go and rise again: a re-grasp,
+        when the box hangs too askew on the cup to be measured. Returns an IK failure message, or None."""
         mc, box = self.config.motion, self.suction.held
         if box is None:
             return None
         src = self.config.bins.source
-        keep = self.config.pile.max_edge / 2 + 0.01
+        keep = self.config.pile.max_edge + 0.01
         lo = np.array(src.center_xy) - np.array(src.inner_size[:2]) / 2 + keep
         point = np.array([*np.clip(np.asarray(point[:2], dtype=float), lo, lo + np.array(src.inner_size[:2]) - 2 * keep), point[2]])
         above = TcpPose(np.array([point[0], point[1], self.transfer_z["source"]]), yaw)

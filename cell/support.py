@@ -27,12 +27,13 @@ def support_map(heightmap: np.ndarray, erosion_cells: int) -> np.ndarray:
     return cv2.erode(np.asarray(heightmap, np.float32), k, borderType=cv2.BORDER_REPLICATE)
 
 
-def stands(support: np.ndarray, p: Placement, margin_cells: float) -> bool:
+def stands(support: np.ndarray, p: Placement, margin_cells: float, tolerance_cells: int = 0) -> bool:
     """Whether the footprint centre lies `margin_cells` inside the hull of the footprint's
-    cells that reach the resting height `p.z` in `support` (the floor always carries)."""
+    cells that reach within `tolerance_cells` of the resting height `p.z` in `support` (a
+    noisy heightmap reads flat surfaces a cell high in patches); the floor always carries."""
     if p.z == 0:
         return True
-    xs, ys = np.nonzero(support[p.x:p.x + p.l, p.y:p.y + p.w] >= p.z)
+    xs, ys = np.nonzero(support[p.x:p.x + p.l, p.y:p.y + p.w] >= p.z - tolerance_cells)
     if xs.size < 3:
         return False
     centres = np.stack([p.x + xs + 0.5, p.y + ys + 0.5], axis=1).astype(np.float32)

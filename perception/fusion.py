@@ -40,6 +40,7 @@ class ViewEvidence:
     shadow: np.ndarray  # (L, W) highest extended occlusion ray over the cell; -inf: none
     coverage: float  # fraction of cells with points
     noise_m: float  # depth noise (std) on the rim; 0 when the rim was not fitted
+    noisy: bool = False  # floor noise past `HeightmapConfig.multi_median_sigma_m`: cells may read a cell high
 
     @property
     def bound(self) -> np.ndarray:
@@ -56,6 +57,9 @@ class FusedHeights:
     heights: np.ndarray  # (L, W) fused conservative height; NaN where nothing explains the cell
     observed: np.ndarray  # (L, W) some view has points in the cell
     seen: np.ndarray  # (L, W) some view sees the cell (the complement is occluded)
+
+
+AGREE_NOISE = 2.0  # views agree on a cell within this many of the noisiest view's rim depth noise
 
 
 def fill_unseen(heights: np.ndarray, known: np.ndarray, iterations: int) -> np.ndarray:
@@ -78,8 +82,10 @@ def fuse_views(views: Sequence[ViewEvidence], margin: float, fill_iterations: in
     sees = np.array([v.sees(margin) for v in views])
     highest_seen = np.max(np.where(sees, bounds, -np.inf), axis=0)
     lowest_seen = np.min(np.where(sees, bounds, np.inf), axis=0)
+    # readings of one surface differ by the views' noise, under `high` by more than twice the margin
+    tolerance = max(2.0 * margin, AGREE_NOISE * max(v.noise_m for v in views))
     with np.errstate(invalid="ignore"):
-        agree = highest_seen - lowest_seen <= 2.0 * margin
+        agree = highest_seen - lowest_seen <= tolerance
         seen_height = np.where(agree, (highest_seen + lowest_seen) / 2.0, highest_seen)
     filled = [np.where(np.isfinite(b), b, fill_unseen(b, np.isfinite(v.measured), fill_iterations))
               for v, b in zip(views, bounds)]

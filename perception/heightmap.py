@@ -126,6 +126,9 @@ class HeightmapResult:
     occluded: np.ndarray  # (L, W) bool, raised (or filled) by the occlusion rule
     coverage: float  # fraction of observed cells
     round_margin_m: float = 0.0  # heights up to this above a cell boundary stay in the cell below
+    # some view's floor noise passed `multi_median_sigma_m` (`high`): flat surfaces read a
+    # cell high in patches (the filtered noise is 1-2 mm, the rounding margin at most 2 mm)
+    noisy: bool = False
 
 
 def heights_to_cells(heights_m: np.ndarray, cell: float, max_cells: int, tol: float) -> np.ndarray:
@@ -291,7 +294,7 @@ def _view(frame: DepthFrame, grid: BinGrid, cfg: HeightmapConfig) -> ViewEvidenc
     )
     walls = _wall_shadow(cam, grid)
     shadow = np.maximum(shadow, np.where(walls > 0.0, walls, -np.inf))
-    return ViewEvidence(measured, shadow, float(np.isfinite(measured).mean()), noise)
+    return ViewEvidence(measured, shadow, float(np.isfinite(measured).mean()), noise, passes > 1)
 
 
 def build_heightmap(
@@ -334,4 +337,5 @@ def build_heightmap(
         occluded=occluded,
         coverage=float(observed.mean()),
         round_margin_m=margin,
+        noisy=any(v.noisy for v in views),
     )
