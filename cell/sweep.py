@@ -16,6 +16,8 @@ import json
 import multiprocessing
 import os
 import socket
+import threading
+import time
 import traceback
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
@@ -86,9 +88,22 @@ def attempt(episode_fn: EpisodeFn, cell_config: Any, job: Job) -> dict[str, Any]
     return record.to_dict()
 
 
-def _one_thread() -> None:
-    """Each worker owns one core: torch's and OpenMP's default thread pools would oversubscribe."""
+PARENT_CHECK_S = 1.0  # how often a pool worker looks whether its sweep is still alive
+
+
+def _worker_init() -> None:
+    """Each worker owns one core (torch's and OpenMP's default thread pools would
+    oversubscribe), and ends when the sweep that started it is killed: a pool's workers
+    otherwise live on, running episodes nobody will record, on the cores of the rerun."""
     os.environ["OMP_NUM_THREADS"] = "1"  # read when torch is first imported, in the episode
+    parent = os.getppid()
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(PARENT_CHECK_S)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="sweep-parent-watch", daemon=True).start()
 
 
 def _local(episode_fn: EpisodeFn, cell_config: Any, jobs: list[Job], workers: int) -> Iterator[dict]:
@@ -98,7 +113,7 @@ def _local(episode_fn: EpisodeFn, cell_config: Any, jobs: list[Job], workers: in
         return
     # spawn, not fork: a forked MuJoCo/EGL or torch state is not safe to reuse.
     ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_one_thread) as pool:
+    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init) as pool:
         futures = [pool.submit(attempt, episode_fn, cell_config, job) for job in jobs]
         try:
             for future in as_completed(futures):

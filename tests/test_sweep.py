@@ -107,6 +107,29 @@ def test_killed_sweep_rerun_has_no_duplicates_and_no_gaps(tmp_path, workers):
     assert set(keys) == {j.key for j in jobs}
 
 
+def test_pool_workers_end_with_a_killed_sweep(tmp_path):
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(__file__).parent), os.getcwd()])}
+    proc = subprocess.Popen([sys.executable, "-c", KILLED_SWEEP, str(tmp_path / "out"), "2"], env=env,
+                            start_new_session=True)
+    path = tmp_path / "out" / "episodes.jsonl"
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not path.exists():
+        time.sleep(0.05)
+    proc.kill()  # the sweep alone, as `kill -9 PID` or the OOM killer does: not its group
+    proc.wait()
+    deadline = time.monotonic() + 10
+    alive = True
+    while alive and time.monotonic() < deadline:
+        try:
+            os.killpg(proc.pid, 0)  # the workers share the sweep's process group
+            time.sleep(0.1)
+        except ProcessLookupError:
+            alive = False
+    if alive:
+        os.killpg(proc.pid, signal.SIGKILL)
+    assert not alive, "pool workers outlived their sweep"
+
+
 def test_ray_gives_the_same_records_as_the_local_pool(tmp_path):
     ray = pytest.importorskip("ray")
     import sweep_standin
