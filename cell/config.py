@@ -236,9 +236,17 @@ class CamerasConfig:
     # there: seeds 0-9 under `nominal` gave 10/10 successful episodes and 36.4% utilization
     # with three views, 5/10 (3 toppled) and 32.8% with the centred one alone
     packing_views: tuple[str, ...] = ("packing", "packing_left", "packing_right")
+    # each look averages exposures of the still scene (perception.temporal) until the depth
+    # noise read off the first one, at its median depth, falls to this: one exposure for
+    # the centred and source cameras under `nominal` (1-1.2 mm), two for the side ones
+    # (4.3 mm at 1.7 m), up to `max_exposures` under `high` (14 mm)
+    exposure_target_noise_m: float = 0.003
+    max_exposures: int = 8
 
     def __post_init__(self) -> None:
         named = self.named()
+        _require(self.exposure_target_noise_m > 0 and 1 <= self.max_exposures <= 64,
+                 "cameras.exposure_target_noise_m must be > 0 and cameras.max_exposures in 1..64")
         _require(len(self.packing_views) >= 1, "cameras.packing_views must name at least one camera")
         _require(len(set(self.packing_views)) == len(self.packing_views), "cameras.packing_views names a camera twice")
         for name in self.packing_views:

@@ -40,6 +40,7 @@ from perception.heightmap import BinGrid, build_heightmap, close_gaps
 from perception.measure import BoxMeasurement, measure_box
 from perception.noise import SensorNoise, noise_profile
 from perception.picking import choose_pick
+from perception.temporal import exposures_needed, temporal_mean
 from policy.observation import Observation, Placement, build_observation, decode_action
 from policy.registry import make_policy
 
@@ -132,8 +133,14 @@ class Episode:
 
     # ------------------------------------------------------------------ sensing
     def look(self, camera: str) -> DepthFrame:
-        c = getattr(self.cell_config.cameras, camera)
-        return self.noise.frame(self.cameras.render(self.cell.data, camera, c.width, c.height))
+        """A depth frame from `camera`: exposures of the still scene averaged until the depth
+        noise falls to the cameras' target (each exposure with fresh sensor noise)."""
+        cams = self.cell_config.cameras
+        c = getattr(cams, camera)
+        scene = self.cameras.render(self.cell.data, camera, c.width, c.height)
+        first = self.noise.frame(scene)
+        n = exposures_needed(first, cams.exposure_target_noise_m, cams.max_exposures)
+        return temporal_mean([first] + [self.noise.frame(scene) for _ in range(n - 1)])
 
     def look_into_packing_bin(self) -> list[DepthFrame]:
         """A frame from each packing-bin camera (`cameras.packing_views`), fused by the heightmap."""
