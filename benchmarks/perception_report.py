@@ -5,7 +5,8 @@
 For each of `n` seeds: a packing bin with 12-14 random boxes seen by one overhead
 camera (heightmap), a random box held over the station camera (measurement) and a
 source bin pile (pick). The scene is rendered once; each profile then adds its own
-noise (seeded by the scene seed, a fresh calibration error per camera and seed).
+noise (seeded by the scene seed, a fresh calibration error per camera and seed), and
+each look averages exposures as the cell's cameras do (`cameras.exposure_target_noise_m`).
 Prints a Markdown table (the README's) and writes every number as JSON.
 """
 
@@ -23,13 +24,22 @@ from tqdm import tqdm
 
 from benchmarks import perception_scenes as ps
 from cell.cameras import CameraRenderer
+from cell.config import CamerasConfig
 from perception.camera import Pose
 from perception.heightmap import BinGrid, HeightmapConfig, build_heightmap, heights_to_cells
 from perception.measure import measure_box, wrap_half_turn
 from perception.noise import PROFILES, SensorNoise
 from perception.picking import choose_pick
+from perception.temporal import expose
 
 TAU = 0.002  # overlaps thinner than this are ambiguous in the truth (see tests)
+CAMERAS = CamerasConfig()  # the cell's exposure rule
+
+
+def _look(clean, noise, seed: int):
+    """The frame as the cell's cameras give it: exposures averaged (perception.temporal)."""
+    sensor = SensorNoise(noise, seed)
+    return expose(lambda: sensor.frame(clean), CAMERAS.exposure_target_noise_m, CAMERAS.max_exposures)
 
 
 def _sim(xml: str):
@@ -60,7 +70,7 @@ def heightmap_errors(seed: int, cfg: HeightmapConfig) -> dict[str, dict]:
     inner = (ps.true_heights(truth, grid, -grid.cell) == ps.true_heights(truth, grid, grid.cell)) & (exact > 0)
     out = {}
     for name, noise in PROFILES.items():
-        res = build_heightmap(SensorNoise(noise, seed).frame(clean), grid, cfg)
+        res = build_heightmap(_look(clean, noise, seed), grid, cfg)
         if not res.ok:
             out[name] = {"ok": False}
             continue
@@ -94,7 +104,7 @@ def measure_errors(seed: int) -> dict[str, dict]:
     renderer.close()
     out = {}
     for name, noise in PROFILES.items():
-        m = measure_box(SensorNoise(noise, seed).frame(clean), scene.tcp)
+        m = measure_box(_look(clean, noise, seed), scene.tcp)
         out[name] = {"ok": m.ok} if not m.ok else {
             "ok": True,
             "length_mm": (m.length - 2 * half[0]) * 1e3,
@@ -117,7 +127,7 @@ def pick_errors(seed: int) -> dict[str, dict]:
     truth = ps.boxes_from_sim(model, data, grid.pose)
     out = {}
     for name, noise in PROFILES.items():
-        res = choose_pick(SensorNoise(noise, seed).frame(clean), grid)
+        res = choose_pick(_look(clean, noise, seed), grid)
         if not res.ok:
             out[name] = {"ok": False, "on_face": False}
             continue

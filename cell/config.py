@@ -157,6 +157,11 @@ class MotionConfig:
     attach_dwell: float = 0.1
     release_dwell: float = 0.1  # s, vacuum release (blow-off pulse) before retreating
     in_position_dwell: float = 0.15  # s holding still before the release: the servo's lag decays
+    # over the packing bin the arm waits, before it goes in, until the TCP is this close to
+    # where it was sent (at most `in_position_max_s`): the fast move down to the rim left the
+    # TCP up to 6 mm behind, and a box planned 4 mm off a wall met the wall's top
+    in_position_tol: float = 0.001
+    in_position_max_s: float = 0.5
     # s holding the box still over the up-looking camera: the swing a fast transfer leaves in
     # the bellows decays (the exposure itself is ~10-30 ms)
     station_dwell: float = 0.2

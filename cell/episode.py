@@ -40,7 +40,7 @@ from perception.heightmap import BinGrid, build_heightmap, close_gaps
 from perception.measure import BoxMeasurement, measure_box
 from perception.noise import SensorNoise, noise_profile
 from perception.picking import choose_pick
-from perception.temporal import exposures_needed, temporal_mean
+from perception.temporal import expose
 from policy.observation import Observation, Placement, build_observation, decode_action
 from policy.registry import make_policy
 
@@ -138,9 +138,7 @@ class Episode:
         cams = self.cell_config.cameras
         c = getattr(cams, camera)
         scene = self.cameras.render(self.cell.data, camera, c.width, c.height)
-        first = self.noise.frame(scene)
-        n = exposures_needed(first, cams.exposure_target_noise_m, cams.max_exposures)
-        return temporal_mean([first] + [self.noise.frame(scene) for _ in range(n - 1)])
+        return expose(lambda: self.noise.frame(scene), cams.exposure_target_noise_m, cams.max_exposures)
 
     def look_into_packing_bin(self) -> list[DepthFrame]:
         """A frame from each packing-bin camera (`cameras.packing_views`), fused by the heightmap."""
@@ -213,10 +211,12 @@ class Episode:
         b, cell = self.cfg.buffer_cm / 100.0, self.frame.cell
         return to_cells(m.length + 2 * b, cell), to_cells(m.width + 2 * b, cell), to_cells(m.height, cell)
 
-    def plan(self, heightmap: np.ndarray, cells: tuple[int, int, int], tolerance_cells: int = 0) -> tuple[Observation, Plan | None]:
-        """The policy's choice on the measured heightmap; a choice the measured support would
-        not carry (`cell.support`, cells within `tolerance_cells` below carrying) is masked
-        out and the policy asked again."""
+    def plan(self, heightmap: np.ndarray, cells: tuple[int, int, int], box_cells: tuple[float, float],
+             tolerance_cells: int = 0) -> tuple[Observation, Plan | None]:
+        """The policy's choice on the measured heightmap; a choice the measured support under
+        the box itself (`box_cells`, its measured length and width in cells) would not carry
+        (`cell.support`, cells within `tolerance_cells` below carrying) is masked out and the
+        policy asked again."""
         t = time.perf_counter()
         obs = build_observation(heightmap, self.bin_size, cells)
         support = support_map(heightmap, self.cfg.support_erosion_cells)
@@ -224,7 +224,8 @@ class Episode:
         while obs.action_mask.any():
             action = self.policy.select(obs)
             p = decode_action(obs, action)
-            if stands(support, p, self.cfg.support_margin_cells, tolerance_cells):
+            under = box_cells[::-1] if p.rotated else box_cells
+            if stands(support, p, self.cfg.support_margin_cells, tolerance_cells, under):
                 decision_ms = 1000.0 * (time.perf_counter() - t)
                 c = self.frame.cell
                 target = self.frame.origin + np.array([(p.x + p.l / 2) * c, (p.y + p.w / 2) * c, p.z * c])
@@ -269,7 +270,8 @@ class Episode:
         hm_err = np.abs(hm.heightmap * self.frame.cell - true_heightmap(self.cell.true_boxes(), self.frame))
         planned_on = close_gaps(hm.heightmap, self.heightmap_config.close_gaps_cells, self.bin_size[2])
         cells = self.item_cells(m)
-        obs, plan = self.plan(planned_on, cells, self.cfg.support_noisy_tolerance_cells if hm.noisy else 0)
+        box_cells = (m.length / self.frame.cell, m.width / self.frame.cell)
+        obs, plan = self.plan(planned_on, cells, box_cells, self.cfg.support_noisy_tolerance_cells if hm.noisy else 0)
         if self.recorder is not None:
             chosen = None if plan is None else (plan.placement.x, plan.placement.y, plan.placement.l, plan.placement.w)
             self.recorder.set_plan(packing[0].depth, planned_on, self.bin_size[2], obs.ems_raw[: obs.n_ems], chosen)

@@ -52,6 +52,7 @@ REST_WINDOW_S = 0.1  # ... and counts as at rest once it stayed below REST_SPEED
 MONITOR_EVERY = 5  # physics steps between suction-load and contact-force checks
 UNWRAP_MARGIN = np.pi / 2  # rad a transfer leaves a joint from its range limit
 SET_DOWN_LOAD = 0.5  # a box being put down rests on the pile once contacts carry this share of its weight
+IN_POSITION_POLL_S = 0.02  # how often the in-position check reads the TCP
 # a cup axis up to this far from the face normal still seals (SuctionConfig.max_tilt_deg is
 # 12): the approach turns towards vertical in these steps when the wrist cannot follow the normal
 APPROACH_TILT_TOLERANCE_DEG = 8.0
@@ -567,6 +568,7 @@ class Cell:
         mon = _Monitor()
         failure = self._transfer(above, "packing", monitor=mon) or self._line(above, rim, mc.max_tcp_speed, monitor=mon)
         if not failure and not mon.dropped:
+            self._wait_in_position(rim, mon)
             failure = self._line(rim, slow, mc.in_bin_speed, monitor=mon)
         if not failure and not mon.dropped:
             failure = self._line(slow, release, mc.approach_speed, monitor=mon, stop=lambda: self._held_touches(box))
@@ -605,6 +607,14 @@ class Cell:
     # ------------------------------------------------------------------ execution
     def _place_outcome(self, box: int, ok: bool, kind: str | None, detail: str, mon: _Monitor, rest: float | None, t0: float) -> PlaceOutcome:
         return PlaceOutcome(ok, box, kind, detail, mon.max_force, rest, self.true_box(box), self.data.time - t0)
+
+    def _wait_in_position(self, target: TcpPose, monitor: _Monitor) -> None:
+        """Hold until the TCP (from the joint encoders) is within `motion.in_position_tol` of
+        `target`, at most `motion.in_position_max_s`: a robot's in-position check."""
+        mc = self.config.motion
+        give_up = self.data.time + mc.in_position_max_s
+        while np.linalg.norm(self.tcp_pose()[0] - target.pos) > mc.in_position_tol and self.data.time < give_up:
+            self._hold(IN_POSITION_POLL_S, monitor)
 
     def _held_touches(self, box: int) -> bool:
         d = self.data

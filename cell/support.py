@@ -27,18 +27,25 @@ def support_map(heightmap: np.ndarray, erosion_cells: int) -> np.ndarray:
     return cv2.erode(np.asarray(heightmap, np.float32), k, borderType=cv2.BORDER_REPLICATE)
 
 
-def stands(support: np.ndarray, p: Placement, margin_cells: float, tolerance_cells: int = 0) -> bool:
-    """Whether the footprint centre lies `margin_cells` inside the hull of the footprint's
-    cells that reach within `tolerance_cells` of the resting height `p.z` in `support` (a
-    noisy heightmap reads flat surfaces a cell high in patches); the floor always carries."""
+def stands(support: np.ndarray, p: Placement, margin_cells: float, tolerance_cells: int = 0,
+           box_cells: tuple[float, float] | None = None) -> bool:
+    """Whether the footprint centre lies `margin_cells` inside the hull of the cells under
+    the box that reach within `tolerance_cells` of the resting height `p.z` in `support` (a
+    noisy heightmap reads flat surfaces a cell high in patches); the floor always carries.
+    `box_cells`: the box's own footprint (l, w) in cells, centred in the planned one (which
+    the buffer widens): cells in the buffer ring do not carry it; default the whole plan."""
     if p.z == 0:
         return True
-    xs, ys = np.nonzero(support[p.x:p.x + p.l, p.y:p.y + p.w] >= p.z - tolerance_cells)
+    l, w = box_cells or (p.l, p.w)
+    centre = (p.x + p.l / 2.0, p.y + p.w / 2.0)
+    cx = p.x + np.arange(p.l) + 0.5  # cell centres along each axis
+    cy = p.y + np.arange(p.w) + 0.5
+    under = (np.abs(cx - centre[0]) <= l / 2.0)[:, None] & (np.abs(cy - centre[1]) <= w / 2.0)[None, :]
+    xs, ys = np.nonzero(under & (support[p.x:p.x + p.l, p.y:p.y + p.w] >= p.z - tolerance_cells))
     if xs.size < 3:
         return False
     centres = np.stack([p.x + xs + 0.5, p.y + ys + 0.5], axis=1).astype(np.float32)
     hull = cv2.convexHull(centres)
     if cv2.contourArea(hull) <= 0.0:  # one row of cells: a ridge carries nothing with a margin
         return False
-    centre = (p.x + p.l / 2.0, p.y + p.w / 2.0)
     return cv2.pointPolygonTest(hull, centre, True) >= margin_cells

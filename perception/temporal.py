@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -43,3 +43,11 @@ def temporal_mean(frames: Sequence[DepthFrame]) -> DepthFrame:
     total = np.where(valid, depths, 0.0).sum(axis=0)
     mean = np.where(2 * count > len(frames), total / np.maximum(count, 1), 0.0)
     return replace(frames[0], depth=mean.astype(np.asarray(frames[0].depth).dtype))
+
+
+def expose(take: Callable[[], DepthFrame], target_sigma_m: float, max_exposures: int) -> DepthFrame:
+    """One look: exposures from `take` (each with its own sensor noise) averaged until the
+    noise read off the first reaches `target_sigma_m`, at most `max_exposures`."""
+    first = take()
+    n = exposures_needed(first, target_sigma_m, max_exposures)
+    return temporal_mean([first] + [take() for _ in range(n - 1)])

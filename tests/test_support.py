@@ -46,3 +46,14 @@ def test_erosion_takes_only_the_rim_cells_of_a_plateau():
     eroded = support_map(hm, 1)
     assert (eroded[3:7, 3:7] == 4).all() and eroded[2].max() == 0 and eroded[:, 7].max() == 0
     assert (support_map(hm, 0) == hm).all()
+
+
+def test_cells_in_the_buffer_ring_do_not_carry_the_box():
+    # a 24 x 25 plan at z 20: the plateau under rows 0-9 and a neighbour's edge along the
+    # plan's last column (y 24), which the buffer ring covers but the 22 x 23 box does not
+    hm = np.full((30, 30), 10, np.int32)
+    hm[:10, :] = 20
+    hm[:21, 23:] = 20
+    p = placed(0, 0, 24, 25, 20)
+    assert stands(support_map(hm, 1), p, margin_cells=0.5)  # the ring's strip widens the hull
+    assert not stands(support_map(hm, 1), p, margin_cells=0.5, box_cells=(22.0, 23.0))

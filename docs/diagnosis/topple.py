@@ -18,8 +18,8 @@ steps = []
 original_plan = episode.Episode.plan
 
 
-def plan(self, heightmap, cells, *tolerance):
-    obs, p = original_plan(self, heightmap, cells, *tolerance)
+def plan(self, heightmap, cells, *rest):
+    obs, p = original_plan(self, heightmap, cells, *rest)
     truth = true_heightmap(self.cell.true_boxes(), self.frame) / self.frame.cell
     steps.append((heightmap.copy(), truth, cells, p))
     return obs, p
