@@ -91,12 +91,12 @@ def attempt(episode_fn: EpisodeFn, cell_config: Any, job: Job) -> dict[str, Any]
 PARENT_CHECK_S = 1.0  # how often a pool worker looks whether its sweep is still alive
 
 
-def _worker_init() -> None:
+def _worker_init(parent: int) -> None:
     """Each worker owns one core (torch's and OpenMP's default thread pools would
-    oversubscribe), and ends when the sweep that started it is killed: a pool's workers
-    otherwise live on, running episodes nobody will record, on the cores of the rerun."""
+    oversubscribe), and ends when the sweep `parent` that started it is killed (even
+    before this ran): a pool's workers otherwise live on, running episodes nobody will
+    record, on the cores of the rerun."""
     os.environ["OMP_NUM_THREADS"] = "1"  # read when torch is first imported, in the episode
-    parent = os.getppid()
 
     def watch() -> None:
         while os.getppid() == parent:
@@ -113,7 +113,7 @@ def _local(episode_fn: EpisodeFn, cell_config: Any, jobs: list[Job], workers: in
         return
     # spawn, not fork: a forked MuJoCo/EGL or torch state is not safe to reuse.
     ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init) as pool:
+    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init, initargs=(os.getpid(),)) as pool:
         futures = [pool.submit(attempt, episode_fn, cell_config, job) for job in jobs]
         try:
             for future in as_completed(futures):

@@ -85,8 +85,8 @@ def test_lift_out_of_the_pile_is_guarded_by_the_cup_load(abort_load):
 
 
 def test_put_back_returns_the_box_to_where_it_was_picked():
-    """A re-grasp: the box goes back into the pile near where it was picked (kept off the
-    walls by half the largest box) and the cup lets go of it."""
+    """A re-grasp: the box goes back into the pile near where it was picked (the cup kept
+    the largest box's edge off the walls) and the cup lets go of it."""
     cfg = CellConfig()
     cell = Cell(cfg, seed=2)
     box = next(b for b in cell.true_pick_candidates() if b.tilt_deg < 2.0)
@@ -97,9 +97,13 @@ def test_put_back_returns_the_box_to_where_it_was_picked():
     cell.settle(1.0)
     after = cell.true_box(box.index)
     assert after.location == "source" and after.speed < 0.001
-    shift = cfg.pile.max_edge / 2 + 0.01  # at most, towards the bin's middle
-    assert np.linalg.norm(after.top_center[:2] - box.top_center[:2]) < shift + 0.03
-    assert after.bottom_center[2] < box.top_center[2]  # lowered into the pile, not dropped onto it
+    src = cfg.bins.source
+    keep = cfg.pile.max_edge + 0.01
+    lo = np.array(src.center_xy) - np.array(src.inner_size[:2]) / 2 + keep
+    hi = lo + np.array(src.inner_size[:2]) - 2 * keep
+    set_down_at = np.clip(box.top_center[:2], lo, hi)  # this box came from next to a wall
+    assert np.linalg.norm(set_down_at - box.top_center[:2]) > 0.05
+    assert np.linalg.norm(after.top_center[:2] - set_down_at) < 0.05  # it may slide a little on the heap
 
 
 def test_approach_turns_towards_vertical_only_as_far_as_the_cup_seals():

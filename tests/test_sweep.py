@@ -117,7 +117,7 @@ def test_pool_workers_end_with_a_killed_sweep(tmp_path):
         time.sleep(0.05)
     proc.kill()  # the sweep alone, as `kill -9 PID` or the OOM killer does: not its group
     proc.wait()
-    deadline = time.monotonic() + 10
+    deadline = time.monotonic() + 30  # a worker still starting up ends once it has started
     alive = True
     while alive and time.monotonic() < deadline:
         try:
