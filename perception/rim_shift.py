@@ -25,6 +25,10 @@ class RimShiftConfig:
     corner_m: float = 0.03  # points this close to a corner are left out (two walls meet there)
     piece_m: float = 0.01  # each wall is cut into pieces this long along it ...
     min_points: int = 5  # ... with at least this many points each; a wall needs 5 such pieces
+    # a band centred farther than this from the wall's drawing is not the wall (a box top at
+    # rim height near a wall the camera does not see: 21 mm off in 3 of 100 report scenes);
+    # calibration moves a frame 1-2 m away at most ~10 mm sideways under `high`
+    max_shift_m: float = 0.015
 
 
 def _wall_centre(across: np.ndarray, along: np.ndarray, cfg: RimShiftConfig) -> float:
@@ -54,7 +58,8 @@ def rim_shift(xyz: np.ndarray, steep: np.ndarray, inner_size: tuple[float, float
         shifts = []
         for on, across, along, centre in walls:
             near = on & (np.abs(across - centre) < cfg.window_m)
-            shifts.append(_wall_centre(across[near], along[near], cfg) - centre)
+            shift = _wall_centre(across[near], along[near], cfg) - centre
+            shifts.append(shift if abs(shift) <= cfg.max_shift_m else np.nan)
     out = np.zeros(2)
     for axis, pair in enumerate((shifts[:2], shifts[2:])):
         seen = [s for s in pair if np.isfinite(s)]

@@ -35,3 +35,15 @@ def test_no_rim_in_view_means_no_correction():
     xyz, steep = scene((0.005, 0.005))
     xyz[2] = 0.0  # nothing at rim height
     assert np.array_equal(rim_shift(xyz, steep, (L, W, H)), [0.0, 0.0])
+
+
+def test_a_box_top_at_rim_height_near_an_unseen_wall_is_not_the_wall():
+    # the walls at x = 0 and x = L out of view, no box against the wall at x = 0; a box top
+    # at rim height ends 12 mm inside the wall at x = L, within the search window of that
+    # wall's centre line (its points there centre 20 mm off it)
+    xyz, steep = scene((0.0, 0.0))
+    x, y, z = xyz
+    z[(x < 0.0) | (x > L)] = np.nan
+    z[(x > 0) & (x < 0.1) & (y > 0.1) & (y < 0.2)] = 0.0
+    z[(x > L - 0.1) & (x < L - 0.012) & (y > 0.05) & (y < W - 0.05)] = H
+    assert rim_shift(xyz, steep, (L, W, H), RimShiftConfig(wall_thickness_m=T))[0] == 0.0
