@@ -47,13 +47,13 @@ def rim_shift(xyz: np.ndarray, steep: np.ndarray, inner_size: tuple[float, float
               cfg: RimShiftConfig = RimShiftConfig()) -> np.ndarray:
     """(dx, dy) by which the frame's levelled work-frame points (3, H, W) sit beside the
     true rim (inner bottom corner frame); 0 along an axis where neither wall is seen."""
-    x, y, z = xyz
     L, W, H = inner_size
     c = cfg.wall_thickness_m / 2
     with np.errstate(invalid="ignore"):
-        top = ~steep & (np.abs(z - H) < cfg.band_m)
-        along_x = top & (x > cfg.corner_m) & (x < L - cfg.corner_m)  # on the walls at y = 0 and y = W
-        along_y = top & (y > cfg.corner_m) & (y < W - cfg.corner_m)  # on the walls at x = 0 and x = L
+        at_rim = np.flatnonzero(~steep & (np.abs(xyz[2] - H) < cfg.band_m))  # a few % of the frame
+        x, y = xyz[0].ravel()[at_rim], xyz[1].ravel()[at_rim]
+        along_x = (x > cfg.corner_m) & (x < L - cfg.corner_m)  # on the walls at y = 0 and y = W
+        along_y = (y > cfg.corner_m) & (y < W - cfg.corner_m)  # on the walls at x = 0 and x = L
         walls = ((along_y, x, y, -c), (along_y, x, y, L + c), (along_x, y, x, -c), (along_x, y, x, W + c))
         shifts = []
         for on, across, along, centre in walls:
