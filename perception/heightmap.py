@@ -254,6 +254,7 @@ def _wall_shadow(cam: np.ndarray, grid: BinGrid) -> np.ndarray:
     return shadow
 
 
+NOISE_ROW_STEP = 16  # rows between those the frame's depth noise is read on (surface.stereo_noise_coefficient)
 # levelled rim-top points lie this close to the rim height (a box top that close to it near
 # a wall widens the band too: safe, its cells take their neighbours' heights)
 RIM_TOP_BAND_M = 0.004
@@ -277,7 +278,9 @@ def _view(frame: DepthFrame, grid: BinGrid, cfg: HeightmapConfig) -> ViewEvidenc
     L, W, _ = grid.shape
     noise = 0.0
     cam = grid.pose.inverse().apply(frame.pose.t)
-    floor_sigma = stereo_noise_coefficient(frame.depth) * float(cam[2]) ** 2
+    # only compared with `multi_median_sigma_m` (1.2-2.5 mm in the cell's averaged frames
+    # against 3 mm): every 16th row's ~19,000 samples give k to about 1 %
+    floor_sigma = stereo_noise_coefficient(frame.depth, row_step=NOISE_ROW_STEP) * float(cam[2]) ** 2
     passes = 3 if cfg.median_px and floor_sigma > cfg.multi_median_sigma_m else 1
     xyz, steep, raw_z = surface_points(frame, grid.pose, cfg.median_px, cfg.steep_slope, cfg.median_max_change_m, passes)
     if cfg.level_on_rim:
