@@ -116,9 +116,9 @@ def measure_box(frame: DepthFrame, tcp: Pose, cfg: MeasureConfig = MeasureConfig
         return BoxMeasurement(False, "the box reaches the image border; the station camera does not see all of it")
     roi = (slice(y0, y0 + h), slice(x0, x0 + w))
     comp = labels[roi] == k
-    dc = np.where(comp, d[roi], np.nan)
     # the tilt is a plane fit: every other pixel is plenty and costs a quarter
-    pts = to_tcp.apply(np.stack([u[None, x0:x0 + w] * dc, v[y0:y0 + h, None] * dc, dc], axis=-1)[::2, ::2])
+    dc = np.where(comp, d[roi], np.nan)[::2, ::2]
+    pts = to_tcp.apply(np.stack([u[None, x0:x0 + w:2] * dc, v[y0:y0 + h:2, None] * dc, dc], axis=-1))
     tilt = face_tilt_deg(pts, max(1, cfg.normal_px // 2))
     if tilt > cfg.max_tilt_deg:
         return BoxMeasurement(False, f"the box hangs tilted {tilt:.0f} deg on the cup; re-grasp it")
