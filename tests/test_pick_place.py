@@ -136,3 +136,31 @@ def test_placements_keep_the_wall_clearance_whatever_the_plan():
     np.testing.assert_allclose(cell.off_the_walls(turned, np.pi / 2, grasp), turned + [c, -c, 0.0])
     middle = frame.origin + np.array([0.2, 0.15, 0.0])
     np.testing.assert_array_equal(cell.off_the_walls(middle, 0.0, grasp), middle)
+
+
+def _descent_start_errors(cfg: CellConfig) -> list[float]:
+    """TCP distance (m) from where it was sent, each time a straight move starts into the
+    packing bin from above its rim with a box in the cup."""
+    cell = Cell(cfg, seed=0)
+    errors = []
+    line = cell._line
+
+    def watched(start, end, speed, monitor=None, stop=None, watch=None):
+        rim_z = cell._rim("packing")
+        if cell.held is not None and start.pos[2] > rim_z > end.pos[2] - 0.05 and start.pos[1] < 0:
+            errors.append(float(np.linalg.norm(cell.tcp_pose()[0] - start.pos)))
+        return line(start, end, speed, monitor, stop, watch)
+
+    cell._line = watched
+    run_cycles(cell, 2)
+    return errors
+
+
+def test_the_arm_is_in_position_before_it_goes_into_the_packing_bin():
+    """The fast move down to the rim leaves the TCP millimetres behind its command; a box
+    planned 4 mm off a wall met the wall's top when the descent began at once."""
+    cfg = CellConfig()
+    errors = _descent_start_errors(cfg)
+    assert errors and max(errors) <= cfg.motion.in_position_tol
+    no_wait = dataclasses.replace(cfg, motion=dataclasses.replace(cfg.motion, in_position_max_s=0.0))
+    assert max(_descent_start_errors(no_wait)) > 2 * cfg.motion.in_position_tol  # what the check is for
