@@ -54,3 +54,36 @@ def test_a_box_that_leaves_the_source_bin_without_the_cup_is_a_dropped_box():
     assert [(f.item, f.kind) for f in ep.failures] == [(1, "dropped")] and "box 2" in ep.failures[0].detail
     assert not ep.judge_lost(2) and len(ep.failures) == 1  # counted once
     ep.cameras.close()
+
+
+def test_a_plan_the_measured_support_would_not_carry_is_masked_and_the_policy_asked_again():
+    """The policy's grid rule calls a footprint more than half on a plateau stable; the cell
+    does not when the centre of mass sits on the plateau's (one-cell-wide read) edge."""
+    from cell.config import CellConfig
+    from cell.episode import Episode
+    from cell.episode_config import EpisodeConfig
+    from policy.observation import decode_action
+
+    ep = Episode(CellConfig(), EpisodeConfig(policy="bestfit", noise="none", max_items=1))
+    L, W, _ = ep.bin_size
+    hm = np.full((L, W), 14, np.int32)
+    hm[:11, :] = 17  # a plateau up to x = 10 (its last row a box edge read a cell wide)
+    asked = []
+
+    class PrefersThePlateauEdge:  # the first feasible action at (0, 0), then whatever is left
+        name = "stub"
+
+        def select(self, obs):
+            feasible = np.flatnonzero(obs.action_mask)
+            at_origin = [a for a in feasible if obs.ems_raw[a % obs.action_mask.shape[1], :2].tolist() == [0, 0]]
+            action = int(at_origin[0] if at_origin else feasible[0])
+            asked.append(decode_action(obs, action))
+            return action
+
+    ep.policy = PrefersThePlateauEdge()
+    cells = (20, 20, 5)  # a 20 x 20 footprint at the origin: 55 % on the plateau, centre on its edge
+    _, plan = ep.plan(hm, cells, box_cells=(20.0, 20.0))
+    first = asked[0]
+    assert (first.x, first.y, first.z) == (0, 0, 17)  # the grid rule allowed it
+    assert plan is not None and plan.rejected >= 1
+    assert (plan.placement.x, plan.placement.y) != (0, 0) or plan.placement.z != 17
