@@ -41,8 +41,6 @@ class EpisodeConfig:
         """InputError for values no experiment means."""
         if not (math.isfinite(self.buffer_cm) and 0.0 <= self.buffer_cm <= MAX_BUFFER_CM):
             raise InputError(f"buffer must be between 0 and {MAX_BUFFER_CM:g} cm, got {self.buffer_cm:g}")
-        if not (math.isfinite(self.support_margin_cells) and self.support_margin_cells >= 0) or min(self.support_erosion_cells, self.support_noisy_tolerance_cells) < 0:
-            raise InputError("episode.support_margin_cells, support_erosion_cells and support_noisy_tolerance_cells must be >= 0")
         if self.max_items < 0:
             raise InputError(f"max items must be positive (0: no cap), got {self.max_items}")
         for f in fields(self):
@@ -50,3 +48,7 @@ class EpisodeConfig:
                 value = getattr(self, f.name)
                 if not (math.isfinite(value) and value > 0):
                     raise InputError(f"episode.{f.name} must be a positive number, got {value}")
+            elif f.name.endswith("_cells"):  # the support check's margins: 0 turns one off
+                value = getattr(self, f.name)
+                if not (math.isfinite(value) and value >= 0):
+                    raise InputError(f"episode.{f.name} must be 0 or more, got {value}")

@@ -19,7 +19,6 @@ from perception.camera import DepthFrame, valid_depth
 from perception.surface import stereo_noise_coefficient
 
 
-
 def exposures_needed(frame: DepthFrame, target_sigma_m: float, max_exposures: int) -> int:
     """Exposures whose mean brings the frame's depth noise at its median depth down to
     `target_sigma_m` (1 for a frame already that quiet), at most `max_exposures`."""

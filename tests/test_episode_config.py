@@ -35,6 +35,9 @@ def test_toml_table_overrides_only_what_it_names():
     ("max_items = -1", "max items"),
     ("tilt_limit_deg = 0", "tilt_limit_deg"),
     ("settle_s = -2", "settle_s"),
+    ("support_margin_cells = -0.5", "support_margin_cells"),
+    ("support_margin_cells = nan", "support_margin_cells"),
+    ("support_erosion_cells = -1", "support_erosion_cells"),
     ('buffer_cm = "wide"', "must be a number"),
     ("nosuch = 1", "unknown config key"),
 ])
