@@ -23,9 +23,10 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
+from numba import njit
 
-from perception.camera import DepthFrame, Pose, pixel_rays, valid_depth
-from perception.fitting import min_area_rect, robust_sigma
+from perception.camera import DepthFrame, Pose, pixel_rays
+from perception.fitting import min_area_rect, plane_fit, robust_sigma
 from perception.surface import surface_normals
 
 
@@ -56,6 +57,40 @@ class BoxMeasurement:
         return np.array([self.offset[0], self.offset[1], self.height / 2.0])
 
 
+@njit(cache=True, nogil=True)
+def _cup_heights(depth, u, v, a0, a1, a2, b, lo, hi):  # pragma: no cover - compiled
+    """Valid depth (0 where missing), height below the cup plane along each pixel ray
+    (z = d * float32(a . ray) + b), and the pixels whose height lies in (lo, hi): one
+    pass instead of five full-image numpy expressions, with the same float32 results."""
+    h, w = depth.shape
+    d = np.empty((h, w), dtype=np.float32)
+    z = np.empty((h, w), dtype=np.float32)
+    box = np.empty((h, w), dtype=np.bool_)
+    for i in range(h):
+        for j in range(w):
+            raw = depth[i, j]
+            dij = np.float32(raw) if np.isfinite(raw) and raw > 0.0 else np.float32(0.0)
+            zij = dij * np.float32(a0 * u[j] + a1 * v[i] + a2) + b
+            d[i, j] = dij
+            z[i, j] = zij
+            box[i, j] = dij > 0.0 and zij > lo and zij < hi
+    return d, z, box
+
+
+def _largest_component(mask: np.ndarray) -> tuple[np.ndarray, tuple[int, int, int, int]] | None:
+    """(mask of the largest 8-connected blob inside its bounding box, (x0, y0, w, h) of
+    that box in the image); the labelling runs on the crop around all set pixels."""
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    if not rows.size:
+        return None
+    r0, c0 = rows[0], cols[0]
+    crop = mask[r0 : rows[-1] + 1, c0 : cols[-1] + 1].astype(np.uint8)
+    _, labels, stats, _ = cv2.connectedComponentsWithStats(crop, connectivity=8)
+    k = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    x0, y0, w, h = (int(stats[k, i]) for i in (cv2.CC_STAT_LEFT, cv2.CC_STAT_TOP, cv2.CC_STAT_WIDTH, cv2.CC_STAT_HEIGHT))
+    return labels[y0 : y0 + h, x0 : x0 + w] == k, (x0 + int(c0), y0 + int(r0), w, h)
+
+
 def wrap_half_turn(angle: float) -> float:
     """Angle of an undirected axis, in (-pi/2, pi/2]."""
     a = (angle + np.pi / 2) % np.pi - np.pi / 2
@@ -69,27 +104,28 @@ def face_tilt_deg(pts: np.ndarray, k: int, max_turn_deg: float = 15.0, band_m: f
     `max_turn_deg` of the median normal (the face fills most of the view; the sides, seen
     at grazing angles, drop out, and so do stray bits of the tool beside a small box),
     and its plane is fitted to those points within `band_m` (or 3 robust sigmas) of it."""
-    n = np.moveaxis(surface_normals(np.moveaxis(pts, -1, 0), k), 0, -1)[k:-k, k:-k]
-    q = pts[k:-k, k:-k]
-    seen = np.all(np.isfinite(n), axis=-1) & np.all(np.isfinite(q), axis=-1)
+    planes = np.moveaxis(pts, -1, 0)
+    n = surface_normals(planes, k)[:, k:-k, k:-k]
+    q = planes[:, k:-k, k:-k]
+    seen = np.isfinite(n).all(axis=0) & np.isfinite(q).all(axis=0)
     if seen.sum() < 3:
         return 0.0
-    mid = np.median(n[seen], axis=0)
+    n_seen = n[:, seen]
+    mid = np.median(n_seen, axis=1)
     near = np.zeros(seen.shape, dtype=np.uint8)
-    near[seen] = n[seen] @ (mid / np.linalg.norm(mid)) > np.cos(np.radians(max_turn_deg))
+    near[seen] = (mid / np.linalg.norm(mid)) @ n_seen > np.cos(np.radians(max_turn_deg))
     count, labels, stats, _ = cv2.connectedComponentsWithStats(near, connectivity=8)
     if count < 2:
         return 0.0
-    q = q[labels == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))]
-    if len(q) < 3:
+    x, y, z = q[:, labels == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))]
+    if len(z) < 3:
         return 0.0
-    A = np.column_stack([q[:, 0], q[:, 1], np.ones(len(q))])
-    keep = np.ones(len(q), dtype=bool)
+    keep = np.ones(len(z), dtype=bool)
     for _ in range(3):  # points just past an edge have blended normals: refit without them
-        coef, *_ = np.linalg.lstsq(A[keep], q[keep, 2], rcond=None)
-        res = np.abs(q[:, 2] - A @ coef)
+        a, b, c = plane_fit(x[keep], y[keep], z[keep])
+        res = np.abs(z - (a * x + b * y + c))
         keep = res < max(3.0 * 1.4826 * float(np.median(res[keep])), band_m)
-    return float(np.degrees(np.arctan(np.hypot(coef[0], coef[1]))))
+    return float(np.degrees(np.arctan(np.hypot(a, b))))
 
 
 def measure_box(frame: DepthFrame, tcp: Pose, cfg: MeasureConfig = MeasureConfig()) -> BoxMeasurement:
@@ -99,23 +135,19 @@ def measure_box(frame: DepthFrame, tcp: Pose, cfg: MeasureConfig = MeasureConfig
     depth = np.asarray(frame.depth)
     if depth.size == 0 or depth.shape != (intr.height, intr.width):
         return BoxMeasurement(False, f"depth image of shape {depth.shape} does not match the camera")
-    d = np.where(valid_depth(depth), depth, 0.0).astype(np.float32)
     # z in the cup frame is affine in the depth along each pixel ray: z = s * (a . ray) + b
     to_tcp = tcp.inverse().compose(frame.pose)
     a, b = to_tcp.R[2], to_tcp.t[2]
     u, v = pixel_rays(intr)
-    slope_z = (a[0] * u[None, :] + a[1] * v[:, None] + a[2]).astype(np.float32)
-    z = d * slope_z + np.float32(b)
-    box = (d > 0) & (z > cfg.cup_clearance_m) & (z < cfg.max_box_m)
-    if not box.any():
+    d, z, box = _cup_heights(depth, u, v, a[0], a[1], a[2], np.float32(b),
+                             np.float32(cfg.cup_clearance_m), np.float32(cfg.max_box_m))
+    blob = _largest_component(box)
+    if blob is None:
         return BoxMeasurement(False, "no box below the cup in the station camera's view")
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(box.astype(np.uint8), connectivity=8)
-    k = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-    x0, y0, w, h = (int(stats[k, i]) for i in (cv2.CC_STAT_LEFT, cv2.CC_STAT_TOP, cv2.CC_STAT_WIDTH, cv2.CC_STAT_HEIGHT))
+    comp, (x0, y0, w, h) = blob
     if x0 == 0 or y0 == 0 or x0 + w == intr.width or y0 + h == intr.height:
         return BoxMeasurement(False, "the box reaches the image border; the station camera does not see all of it")
     roi = (slice(y0, y0 + h), slice(x0, x0 + w))
-    comp = labels[roi] == k
     # the tilt is a plane fit: every other pixel is plenty and costs a quarter
     dc = np.where(comp, d[roi], np.nan)[::2, ::2]
     pts = to_tcp.apply(np.stack([u[None, x0:x0 + w:2] * dc, v[y0:y0 + h:2, None] * dc, dc], axis=-1))
@@ -138,7 +170,7 @@ def measure_box(frame: DepthFrame, tcp: Pose, cfg: MeasureConfig = MeasureConfig
     cu = cnt[:, 0] + x0
     cv = cnt[:, 1] + y0
     # cast the contour pixels onto the plane z = height (cup frame): less noisy than depth
-    s = (height - b) / slope_z[cv, cu]
+    s = (height - b) / (a[0] * u[cu] + a[1] * v[cv] + a[2]).astype(np.float32)
     cam_pts = np.stack([u[cu] * s, v[cv] * s, s], axis=-1)
     xy = to_tcp.apply(cam_pts)[:, :2].astype(np.float32)
     center, e1, e2 = min_area_rect(xy)
