@@ -18,6 +18,8 @@ from torch import nn
 
 Transformer = Literal["pt", "none", "mlp"]
 TRANSFORMERS: tuple[str, ...] = ("pt", "none", "mlp")
+Init = Literal["torch", "orthogonal"]
+INITS: tuple[str, ...] = ("torch", "orthogonal")
 
 
 @dataclass(frozen=True)
@@ -29,6 +31,14 @@ class NetworkConfig:
     n_blocks: int = 3
     n_heads: int = 1
     transformer: Transformer = "pt"
+    # The score map divided by sqrt(embed_dim), as attention scores are (the shipped
+    # checkpoint), or not (the reference implementation), which starts with ~11x sharper
+    # logits.
+    scaled_scores: bool = True
+    # "torch": PyTorch's default initialization (the shipped checkpoint); "orthogonal":
+    # the reference's orthogonal weights (LeakyReLU gain) and zero biases for the
+    # encoders and the actor and critic heads.
+    init: Init = "torch"
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -40,7 +50,13 @@ def mlp(d_in: int, d_hidden: int, d_out: int) -> nn.Sequential:
 
 
 class Attention(nn.Module):
-    """Multi-head attention on `F.scaled_dot_product_attention` (queries attend keys)."""
+    """Multi-head attention on `F.scaled_dot_product_attention` (queries attend keys).
+
+    The projections follow autocast (bf16 on AMX CPUs is 2-5x faster), but the attention
+    itself runs in fp32: on CPU (torch 2.13) its bf16 backward is 3-4x slower than the
+    fp32 one, so with it in bf16 a training step of a 128 x 60-EMS batch took 309 ms
+    against 159 ms this way (fp32 throughout: 372 ms).
+    """
 
     def __init__(self, dim: int, n_heads: int):
         super().__init__()
@@ -55,7 +71,8 @@ class Attention(nn.Module):
         q = self.q(x).view(b, n_q, h, d // h).transpose(1, 2)
         k, v = self.kv(context).view(b, -1, 2, h, d // h).permute(2, 0, 3, 1, 4)
         mask = None if key_mask is None else key_mask[:, None, None, :]
-        y = F.scaled_dot_product_attention(q, k, v, attn_mask=mask)
+        with torch.autocast(x.device.type, enabled=False):
+            y = F.scaled_dot_product_attention(q.float(), k.float(), v.float(), attn_mask=mask)
         return self.out(y.transpose(1, 2).reshape(b, n_q, d))
 
 
@@ -121,6 +138,8 @@ class GOPTNetwork(nn.Module):
         super().__init__()
         if config.transformer not in TRANSFORMERS:
             raise ValueError(f"transformer must be one of {TRANSFORMERS}, got {config.transformer!r}")
+        if config.init not in INITS:
+            raise ValueError(f"init must be one of {INITS}, got {config.init!r}")
         self.config = config
         d = config.embed_dim
         self.ems_encoder = mlp(6, d, d)
@@ -137,7 +156,15 @@ class GOPTNetwork(nn.Module):
         self.critic_ems = nn.Sequential(nn.Linear(d, d), nn.LeakyReLU())
         self.critic_item = nn.Sequential(nn.Linear(d, d), nn.LeakyReLU())
         self.critic_head = nn.Sequential(mlp(2 * d, d, d), nn.LeakyReLU(), nn.Linear(d, 1))
-        self.score_scale = d**-0.5
+        self.score_scale = d**-0.5 if config.scaled_scores else 1.0
+        if config.init == "orthogonal":
+            gain = nn.init.calculate_gain("leaky_relu")
+            for part in (self.ems_encoder, self.item_encoder, self.actor_ems, self.actor_item, self.critic_ems,
+                         self.critic_item, self.critic_head):
+                for layer in part.modules():
+                    if isinstance(layer, nn.Linear):
+                        nn.init.orthogonal_(layer.weight, gain=gain)
+                        nn.init.zeros_(layer.bias)
 
     def forward(
         self,

@@ -24,6 +24,7 @@ from policy.env import BatchedPackingEnv
 from policy.network import GOPTNetwork, NetworkConfig, masked_entropy, masked_log_softmax
 from policy.observation import N_EMS, reindex_action
 
+PAD_MULTIPLE = 8
 OBS_KEYS = ("ems", "ems_mask", "item", "action_mask", "n_ems")
 
 
@@ -47,7 +48,8 @@ class PPOConfig:
     norm_adv: bool = False
     adam_eps: float = 1e-5
     bucket_minibatches: bool = True
-    bf16_rollout: bool = False  # bf16 autocast for rollout inference (training stays fp32)
+    bf16_rollout: bool = False  # bf16 autocast for rollout inference
+    bf16_update: bool = False  # bf16 autocast for the update's forward and backward (fp32 weights, Adam)
     rollout_chunks: int = 1  # rollout forward passes per step, envs grouped by EMS count
 
     @property
@@ -101,6 +103,11 @@ PRESETS: dict[str, dict] = {
     "paper": {},
     # The same, with bf16 autocast for rollout inference.
     "paper-bf16-rollout": {"ppo": {"bf16_rollout": True}},
+    # The same, bf16 autocast in rollouts and updates (AMX matmuls; weights and Adam in fp32).
+    "paper-bf16": {"ppo": {"bf16_rollout": True, "bf16_update": True}},
+    # paper-bf16 with the reference implementation's unscaled score map and orthogonal init.
+    "reference-bf16": {"ppo": {"bf16_rollout": True, "bf16_update": True},
+                       "network": {"scaled_scores": False, "init": "orthogonal"}},
     # The same, minibatches drawn at random (no bucketing by EMS count): the naive loop.
     "paper-unbucketed": {"ppo": {"bucket_minibatches": False}},
 }
@@ -109,7 +116,7 @@ PRESETS: dict[str, dict] = {
 def batch_to_device(obs: dict[str, np.ndarray | torch.Tensor], device: torch.device) -> dict[str, torch.Tensor]:
     """Numpy or torch observation arrays -> tensors on `device`, padded to the longest EMS list."""
     t = {k: torch.as_tensor(obs[k]) for k in OBS_KEYS}
-    n = max(int(t["n_ems"].max()), 1)
+    n = min(-(-max(int(t["n_ems"].max()), 1) // PAD_MULTIPLE) * PAD_MULTIPLE, t["ems"].shape[1])
     return {
         "ems": t["ems"][:, :n].to(device),
         "ems_mask": t["ems_mask"][:, :n].to(device),
@@ -171,15 +178,14 @@ class PPOTrainer:
         self.rewards = torch.zeros(T, B)
         self.dones = torch.zeros(T, B)
 
-    def autocast(self):
-        """bf16 for rollouts only: measured 1.5-2x faster inference, but slower training."""
-        return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.config.ppo.bf16_rollout)
+    def autocast(self, enabled: bool):
+        return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=enabled)
 
     def act(self, t: int, idx: torch.Tensor) -> None:
         """Sample actions for envs `idx` at rollout step t; log action, log-prob and value."""
         x = batch_to_device({k: self.buf[k][t, idx] for k in OBS_KEYS}, self.device)
         n = x["ems"].shape[1]
-        with self.autocast():
+        with self.autocast(self.config.ppo.bf16_rollout):
             logits, value = self.net(**x)
         logp = masked_log_softmax(logits.float())
         local = torch.multinomial(logp.exp(), 1, generator=self.torch_rng).squeeze(1)
@@ -221,7 +227,7 @@ class PPOTrainer:
 
     @torch.inference_mode()
     def advantages(self) -> tuple[torch.Tensor, torch.Tensor]:
-        with self.autocast():
+        with self.autocast(self.config.ppo.bf16_rollout):
             _, next_value = self.net(**batch_to_device(self.obs, self.device))
         ppo = self.config.ppo
         return gae(self.rewards, self.values, self.dones, next_value.float().cpu(), ppo.gamma, ppo.gae_lambda)
@@ -252,8 +258,9 @@ class PPOTrainer:
                 idx = torch.from_numpy(idx_np)
                 x = batch_to_device({k: v[idx] for k, v in flat.items()}, self.device)
                 n = x["ems"].shape[1]
-                logits, value = self.net(**x)
-                logp_all = masked_log_softmax(logits)
+                with self.autocast(ppo.bf16_update):
+                    logits, value = self.net(**x)
+                logp_all = masked_log_softmax(logits.float())
                 local = reindex_action(b_actions[idx], N, n).to(self.device)
                 new_logp = logp_all.gather(1, local[:, None]).squeeze(1)
                 entropy = masked_entropy(logp_all).mean()

@@ -23,6 +23,7 @@ from tqdm import tqdm
 from policy.checkpoint import (
     atomic_write,
     atomic_write_text,
+    load_policy_checkpoint,
     read_train_state,
     restore_train_state,
     save_policy,
@@ -47,6 +48,7 @@ class RunOptions:
     eval_instances: int = 100
     eval_dataset: Path = DEFAULT_DATASET
     checkpoint_every: int = 100_000  # env steps
+    init_from: Path | None = None  # policy checkpoint whose weights start a fresh run (ignored on resume)
     log_every: int = 6_400  # env steps per CSV row (means over the updates in between)
     progress: bool = True
 
@@ -76,6 +78,7 @@ class TrainingRun:
         self.rows: list[dict] = []
         self.best_eval_uti = -math.inf
         self.wall_s = 0.0
+        self.init_from: dict | None = None
         if state_path.exists():
             state, tensors = read_train_state(state_path)
             saved = TrainConfig.from_dict(state["config"])
@@ -84,15 +87,27 @@ class TrainingRun:
             restore_train_state(self.trainer, state, tensors, state_path)
             self.best_eval_uti = float(state.get("best_eval_uti", -math.inf))
             self.wall_s = float(state.get("wall_s", 0.0))
+            self.init_from = state.get("init_from")
             self.rows = self._read_log(out / "train.csv", self.trainer.global_step)
         else:
             self.trainer = PPOTrainer(config, device=options.device)
+            if options.init_from is not None:
+                self.init_from = self._start_from(Path(options.init_from))
         self.config = self.trainer.config
         self.eval_data = (
             eval_dataset_for(options.eval_dataset, self.config.env.bin_size, options.eval_instances)
             if options.eval_every > 0 and options.eval_instances > 0
             else None
         )
+
+    def _start_from(self, path: Path) -> dict:
+        """Load a policy checkpoint's weights into the fresh trainer (fine-tuning: Adam,
+        lr schedule and step count start anew); returns its provenance for the records."""
+        net, meta = load_policy_checkpoint(path)
+        if net.config != self.trainer.net.config:
+            raise InputError(f"--init-from {path}: network {net.config} does not match this run's {self.trainer.net.config}")
+        self.trainer.net.load_state_dict(net.state_dict())
+        return {"path": str(path), "env_steps": meta.get("env_steps"), "eval": meta.get("eval")}
 
     # ------------------------------------------------------------------ log
     @staticmethod
@@ -148,13 +163,15 @@ class TrainingRun:
                     "n_ems": self.config.env.n_ems},
             "eval": evaluation,
             "wall_s": self.wall_s,
+            "init_from": self.init_from,
         }
 
     def checkpoint(self, evaluation: dict | None) -> None:
         out = self.options.out_dir
         self._write_log()
         save_policy(out / "latest.safetensors", self.trainer.net, self.policy_info(evaluation))
-        save_train_state(out / STATE_FILE, self.trainer, {"best_eval_uti": self.best_eval_uti, "wall_s": self.wall_s})
+        save_train_state(out / STATE_FILE, self.trainer,
+                         {"best_eval_uti": self.best_eval_uti, "wall_s": self.wall_s, "init_from": self.init_from})
         if self.rows:
             self._plot()
 

@@ -161,12 +161,15 @@ def test_bad_policy_checkpoints_exit_2_with_one_line_via_eval(tmp_path, policy_f
         rejection_line(rc, capsys.readouterr().err, name)
 
 
+TINY_TOML = (
+    "seed = 5\n[ppo]\nnum_envs = 8\nnum_steps = 4\nminibatch_size = 16\n"
+    "[env]\nbin_size = [5, 5, 5]\n[network]\nembed_dim = 32\nn_blocks = 1\n"
+)
+
+
 def test_train_cli_with_config_file_writes_run_and_best(tmp_path, capsys):
     config = tmp_path / "tiny.toml"
-    config.write_text(
-        "seed = 5\n[ppo]\nnum_envs = 8\nnum_steps = 4\nminibatch_size = 16\n"
-        "[env]\nbin_size = [5, 5, 5]\n[network]\nembed_dim = 32\nn_blocks = 1\n"
-    )
+    config.write_text(TINY_TOML)
     out = tmp_path / "run"
     rc = main(["train", "--config", str(config), "--out", str(out), "--total-steps", "64", "--eval-every", "32",
                "--eval-instances", "4", "--checkpoint-every", "32", "--learning-rate", "1e-3", "--no-progress", "--json"])
@@ -178,6 +181,31 @@ def test_train_cli_with_config_file_writes_run_and_best(tmp_path, capsys):
     assert 0 < best["eval"]["uti"] <= 1 and best["eval"]["instances"] == 4
     net, _ = load_policy_checkpoint(out / "best.safetensors")
     assert net.config.embed_dim == 32
+
+
+def test_train_init_from_starts_with_the_checkpoint_weights(tmp_path, capsys):
+    """--init-from: the new run's first weights are the checkpoint's; its records say where
+    they came from (also after a resume); a checkpoint of another shape exits 2."""
+    config = tmp_path / "tiny.toml"
+    config.write_text(TINY_TOML)
+    torch.manual_seed(9)
+    start = GOPTNetwork(NetworkConfig(embed_dim=32, n_blocks=1))
+    save_policy(tmp_path / "start.safetensors", start, {"env_steps": 777})
+    out = tmp_path / "run"
+    args = ["train", "--config", str(config), "--out", str(out), "--eval-every", "0", "--checkpoint-every", "32",
+            "--learning-rate", "0", "--no-progress", "--init-from", str(tmp_path / "start.safetensors")]
+    assert main([*args, "--total-steps", "32"]) == 0
+    trained, meta = load_policy_checkpoint(out / "latest.safetensors")
+    assert weights_equal(start, trained)  # lr 0: the weights are still the checkpoint's
+    assert meta["init_from"]["env_steps"] == 777
+    assert main([*args, "--total-steps", "64"]) == 0  # resumes; the state keeps the provenance
+    _, meta = load_policy_checkpoint(out / "latest.safetensors")
+    assert meta["env_steps"] == 64 and meta["init_from"]["env_steps"] == 777
+    capsys.readouterr()
+    save_policy(tmp_path / "wide.safetensors", GOPTNetwork(NetworkConfig(embed_dim=64, n_blocks=1)), {})
+    rc = main(["train", "--config", str(config), "--out", str(tmp_path / "other"), "--total-steps", "32",
+               "--no-progress", "--init-from", str(tmp_path / "wide.safetensors")])
+    rejection_line(rc, capsys.readouterr().err, "init-from shape")
 
 
 def test_train_cli_rejects_bad_config(tmp_path, capsys):

@@ -39,6 +39,22 @@ def test_masked_actions_get_exactly_zero_probability(net):
     assert torch.isfinite(value).all()
 
 
+def test_bf16_autocast_keeps_the_mask_and_stays_close_to_fp32(net):
+    """Training may run the network under bf16 autocast: masked actions must still get
+    exactly zero probability, and log-probabilities stay within bf16 rounding of fp32."""
+    ems, ems_mask, item, action_mask = synthetic_batch(seed=3)
+    with torch.no_grad():
+        logits, value = net(ems, ems_mask, item, action_mask)
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            logits16, value16 = net(ems, ems_mask, item, action_mask)
+    assert logits16.dtype == torch.bfloat16
+    logp, logp16 = masked_log_softmax(logits), masked_log_softmax(logits16.float())
+    valid = action_mask.flatten(1)
+    assert torch.all(logp16.exp()[~valid] == 0.0)
+    assert (logp16 - logp)[valid].abs().max() < 0.05
+    assert (value16.float() - value).abs().max() < 0.05 * max(1.0, float(value.abs().max()))
+
+
 def test_padded_slots_change_no_output(net):
     ems, ems_mask, item, action_mask = synthetic_batch(seed=1)
     logits, value = net(ems, ems_mask, item, action_mask)
@@ -110,3 +126,31 @@ def test_ablations_build_and_mask(transformer):
 def test_unknown_transformer_is_rejected():
     with pytest.raises(ValueError):
         GOPTNetwork(NetworkConfig(transformer="gru"))
+
+
+def test_unscaled_scores_are_the_scaled_ones_times_sqrt_d():
+    """`scaled_scores=False` (the reference implementation's score map) changes only the
+    logits' scale: same weights, logits sqrt(embed_dim) times larger, same mask."""
+    torch.manual_seed(0)
+    scaled = GOPTNetwork(NetworkConfig(embed_dim=32, n_blocks=1)).eval()
+    unscaled = GOPTNetwork(NetworkConfig(embed_dim=32, n_blocks=1, scaled_scores=False)).eval()
+    unscaled.load_state_dict(scaled.state_dict())
+    batch = synthetic_batch(seed=4)
+    with torch.no_grad():
+        (a, va), (b, vb) = scaled(*batch), unscaled(*batch)
+    valid = batch[3]
+    torch.testing.assert_close(b[valid], a[valid] * 32**0.5)
+    assert torch.all(torch.isinf(b[~valid]))
+    torch.testing.assert_close(va, vb)
+
+
+def test_orthogonal_init_of_encoders_and_heads():
+    torch.manual_seed(0)
+    net = GOPTNetwork(NetworkConfig(init="orthogonal"))
+    gain = torch.nn.init.calculate_gain("leaky_relu")
+    for layer in (net.ems_encoder[2], net.actor_item[0], net.critic_ems[0]):
+        w = layer.weight.detach()
+        torch.testing.assert_close(w @ w.T, gain**2 * torch.eye(w.shape[0]), atol=1e-4, rtol=0)
+        assert torch.all(layer.bias == 0)
+    with pytest.raises(ValueError):
+        GOPTNetwork(NetworkConfig(init="xavier"))

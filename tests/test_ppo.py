@@ -98,15 +98,17 @@ def random_utilization(sequences: np.ndarray) -> float:
     return float(util.mean())
 
 
-def test_short_ppo_run_beats_random_policy():
+@pytest.mark.parametrize("bf16", [False, True], ids=["fp32", "bf16"])
+def test_short_ppo_run_beats_random_policy(bf16):
     """60 updates (15k steps) on a 5x5x5 bin; greedy Uti must clear random by 5 points.
 
-    Measured: random 0.58, trained 0.66-0.69 over seeds 1-3; with the reward negated
-    (a sign bug) the same run ends at 0.54.
+    Measured: random 0.58, trained 0.66-0.69 over seeds 1-3 (bf16 rollouts and updates:
+    0.65 and 0.69 over seeds 1-2); with the reward negated (a sign bug) the same run ends
+    at 0.54.
     """
     rng = np.random.default_rng(123)
     sequences = np.array(TINY_TYPES, np.int32)[rng.integers(0, len(TINY_TYPES), size=(64, 60))]
-    trainer = PPOTrainer(tiny_config(seed=1))
+    trainer = PPOTrainer(tiny_config(seed=1, bf16_rollout=bf16, bf16_update=bf16))
     for _ in range(60):
         trainer.iterate()
     trained = greedy_evaluate(trainer.net, sequences, trainer.config.env)["uti"]

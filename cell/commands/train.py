@@ -37,11 +37,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--eval-dataset", type=Path, help="test file (default policy/data/rs10_test.npz)")
     parser.add_argument("--checkpoint-every", type=int, default=100_000, help="env steps between checkpoints")
     parser.add_argument("--resume", action="store_true", help="require an existing run in --out and continue it")
+    parser.add_argument("--init-from", type=Path, metavar="CKPT",
+                        help="start a new run from this policy checkpoint's weights (.safetensors)")
     parser.add_argument("--bin-size", type=int, nargs=3, metavar=("L", "W", "H"))
     parser.add_argument("--normalization", choices=("per_axis", "max_dim"))
     parser.add_argument("--transformer", choices=("pt", "none", "mlp"), help="ablation: pt | none | mlp")
     parser.add_argument("--norm-adv", action=argparse.BooleanOptionalAction, default=None)
     parser.add_argument("--bf16-rollout", action=argparse.BooleanOptionalAction, default=None)
+    parser.add_argument("--bf16-update", action=argparse.BooleanOptionalAction, default=None)
     for name, kind in PPO_FLAGS.items():
         parser.add_argument(f"--{name.replace('_', '-')}", type=kind, dest=name)
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -79,10 +82,9 @@ def build_config(args: argparse.Namespace):
             ppo[name] = getattr(args, name)
     if args.total_steps is not None:
         ppo["total_steps"] = args.total_steps
-    if args.norm_adv is not None:
-        ppo["norm_adv"] = args.norm_adv
-    if args.bf16_rollout is not None:
-        ppo["bf16_rollout"] = args.bf16_rollout
+    for name in ("norm_adv", "bf16_rollout", "bf16_update"):
+        if getattr(args, name) is not None:
+            ppo[name] = getattr(args, name)
     if args.bin_size is not None:
         merged["env"]["bin_size"] = list(args.bin_size)
     if args.normalization is not None:
@@ -119,6 +121,7 @@ def run(args: argparse.Namespace) -> int:
         eval_instances=args.eval_instances,
         checkpoint_every=max(1, args.checkpoint_every),
         progress=not args.no_progress,
+        init_from=args.init_from,
     )
     if args.eval_dataset is not None:
         options = replace(options, eval_dataset=args.eval_dataset)
