@@ -7,9 +7,11 @@ schedule is a pure function of the update count (CleanRL's linear anneal), so it
 needs no state of its own.
 
 Speed on CPU: every tensor is padded only to the longest EMS list it holds
-(`n_ems.max()`), rollouts run under `torch.inference_mode`, and with
-`bucket_minibatches` each minibatch takes samples of similar EMS count (random order
-within equal counts, minibatch order shuffled), which roughly halves the padded tokens.
+(`n_ems.max()`, rounded up to a multiple of 8), rollouts run under
+`torch.inference_mode`, with `bucket_minibatches` each minibatch takes samples of
+similar EMS count (random order within equal counts, minibatch order shuffled), which
+roughly halves the padded tokens, and `bf16_rollout` / `bf16_update` run the network
+under bf16 autocast (AMX matmuls; weights, Adam and the loss stay fp32).
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ from policy.env import BatchedPackingEnv
 from policy.network import GOPTNetwork, NetworkConfig, masked_entropy, masked_log_softmax
 from policy.observation import N_EMS, reindex_action
 
-PAD_MULTIPLE = 8
+PAD_MULTIPLE = 8  # batches are padded to a multiple of this many EMSs: oneDNN then meets few matrix shapes
 OBS_KEYS = ("ems", "ems_mask", "item", "action_mask", "n_ems")
 
 
@@ -114,7 +116,8 @@ PRESETS: dict[str, dict] = {
 
 
 def batch_to_device(obs: dict[str, np.ndarray | torch.Tensor], device: torch.device) -> dict[str, torch.Tensor]:
-    """Numpy or torch observation arrays -> tensors on `device`, padded to the longest EMS list."""
+    """Numpy or torch observation arrays -> tensors on `device`, padded to the longest EMS
+    list rounded up to a multiple of `PAD_MULTIPLE` (at most the env's N)."""
     t = {k: torch.as_tensor(obs[k]) for k in OBS_KEYS}
     n = min(-(-max(int(t["n_ems"].max()), 1) // PAD_MULTIPLE) * PAD_MULTIPLE, t["ems"].shape[1])
     return {
