@@ -11,7 +11,8 @@ Speed on CPU: every tensor is padded only to the longest EMS list it holds
 `torch.inference_mode`, with `bucket_minibatches` each minibatch takes samples of
 similar EMS count (random order within equal counts, minibatch order shuffled), which
 roughly halves the padded tokens, and `bf16_rollout` / `bf16_update` run the network
-under bf16 autocast (AMX matmuls; weights, Adam and the loss stay fp32).
+under bf16 autocast (AMX matmuls; weights, Adam and the loss stay fp32) where the
+hardware has bf16 arithmetic (`native_bf16`); elsewhere the run uses fp32 and says so.
 """
 
 from __future__ import annotations
@@ -57,6 +58,17 @@ class PPOConfig:
     @property
     def batch_size(self) -> int:
         return self.num_envs * self.num_steps
+
+
+def native_bf16(device: torch.device) -> bool:
+    """Whether bf16 autocast is fast on `device`: a CUDA GPU with bf16, or a CPU with AMX or
+    AVX512-BF16. Elsewhere bf16 is emulated: on an AVX2-only AMD EPYC, `paper-bf16` trained
+    at about 25 env steps/s against 554 in fp32."""
+    if device.type == "cuda":
+        return torch.cuda.is_bf16_supported()
+    if device.type == "cpu":
+        return torch.cpu._is_amx_tile_supported() or torch.cpu._is_avx512_bf16_supported()
+    return False
 
 
 @dataclass(frozen=True)
@@ -151,6 +163,12 @@ class PPOTrainer:
         self.config = config
         self.device = torch.device(device)
         ppo, envc = config.ppo, config.env
+        bf16 = native_bf16(self.device)
+        self.bf16_rollout, self.bf16_update = ppo.bf16_rollout and bf16, ppo.bf16_update and bf16
+        self.precision_note = (
+            None if bf16 or not (ppo.bf16_rollout or ppo.bf16_update)
+            else f"bf16 autocast asked for, but {self.device.type} has no native bf16 (AMX or AVX512-BF16): running fp32"
+        )
         torch.manual_seed(config.seed)  # network initialization
         self.net = GOPTNetwork(config.network).to(self.device)
         fused = self.device.type in ("cpu", "cuda")
@@ -188,7 +206,7 @@ class PPOTrainer:
         """Sample actions for envs `idx` at rollout step t; log action, log-prob and value."""
         x = batch_to_device({k: self.buf[k][t, idx] for k in OBS_KEYS}, self.device)
         n = x["ems"].shape[1]
-        with self.autocast(self.config.ppo.bf16_rollout):
+        with self.autocast(self.bf16_rollout):
             logits, value = self.net(**x)
         logp = masked_log_softmax(logits.float())
         local = torch.multinomial(logp.exp(), 1, generator=self.torch_rng).squeeze(1)
@@ -230,7 +248,7 @@ class PPOTrainer:
 
     @torch.inference_mode()
     def advantages(self) -> tuple[torch.Tensor, torch.Tensor]:
-        with self.autocast(self.config.ppo.bf16_rollout):
+        with self.autocast(self.bf16_rollout):
             _, next_value = self.net(**batch_to_device(self.obs, self.device))
         ppo = self.config.ppo
         return gae(self.rewards, self.values, self.dones, next_value.float().cpu(), ppo.gamma, ppo.gae_lambda)
@@ -261,7 +279,7 @@ class PPOTrainer:
                 idx = torch.from_numpy(idx_np)
                 x = batch_to_device({k: v[idx] for k, v in flat.items()}, self.device)
                 n = x["ems"].shape[1]
-                with self.autocast(ppo.bf16_update):
+                with self.autocast(self.bf16_update):
                     logits, value = self.net(**x)
                 logp_all = masked_log_softmax(logits.float())
                 local = reindex_action(b_actions[idx], N, n).to(self.device)

@@ -44,6 +44,8 @@ def bench_train(args) -> dict:
         "num_envs": config.ppo.num_envs,
         "batch": config.ppo.batch_size,
         "threads": torch.get_num_threads(),
+        "bf16_rollout": trainer.bf16_rollout,  # as run: a preset's bf16 falls back to fp32 without native bf16
+        "bf16_update": trainer.bf16_update,
         "steps": steps,
         "seconds": wall,
         "steps_per_s": steps / wall,

@@ -198,10 +198,11 @@ def test_train_init_from_starts_with_the_checkpoint_weights(tmp_path, capsys):
     trained, meta = load_policy_checkpoint(out / "latest.safetensors")
     assert weights_equal(start, trained)  # lr 0: the weights are still the checkpoint's
     assert meta["init_from"]["env_steps"] == 777
+    capsys.readouterr()
     assert main([*args, "--total-steps", "64"]) == 0  # resumes; the state keeps the provenance
+    assert "--init-from" in capsys.readouterr().err  # and says the flag did nothing this time
     _, meta = load_policy_checkpoint(out / "latest.safetensors")
     assert meta["env_steps"] == 64 and meta["init_from"]["env_steps"] == 777
-    capsys.readouterr()
     save_policy(tmp_path / "wide.safetensors", GOPTNetwork(NetworkConfig(embed_dim=64, n_blocks=1)), {})
     rc = main(["train", "--config", str(config), "--out", str(tmp_path / "other"), "--total-steps", "32",
                "--no-progress", "--init-from", str(tmp_path / "wide.safetensors")])

@@ -8,6 +8,7 @@ from policy.benchmark import random_feasible_actions
 from policy.env import BatchedPackingEnv
 from policy.network import NetworkConfig
 from policy.observation import reindex_action
+import policy.ppo as ppo_module
 from policy.ppo import EnvConfig, PPOConfig, PPOTrainer, TrainConfig, gae, greedy_evaluate
 
 TINY_TYPES = ((2, 3, 1), (3, 2, 2), (1, 2, 3), (2, 2, 2), (3, 3, 1), (1, 4, 2))
@@ -99,18 +100,46 @@ def random_utilization(sequences: np.ndarray) -> float:
 
 
 @pytest.mark.parametrize("bf16", [False, True], ids=["fp32", "bf16"])
-def test_short_ppo_run_beats_random_policy(bf16):
+def test_short_ppo_run_beats_random_policy(bf16, monkeypatch):
     """60 updates (15k steps) on a 5x5x5 bin; greedy Uti must clear random by 5 points.
 
     Measured: random 0.58, trained 0.66-0.69 over seeds 1-3 (bf16 rollouts and updates:
     0.65 and 0.69 over seeds 1-2); with the reward negated (a sign bug) the same run ends
     at 0.54.
     """
+    monkeypatch.setattr(ppo_module, "native_bf16", lambda device: True)  # bf16 even where it is emulated
     rng = np.random.default_rng(123)
     sequences = np.array(TINY_TYPES, np.int32)[rng.integers(0, len(TINY_TYPES), size=(64, 60))]
     trainer = PPOTrainer(tiny_config(seed=1, bf16_rollout=bf16, bf16_update=bf16))
+    assert trainer.bf16_update == bf16
     for _ in range(60):
         trainer.iterate()
     trained = greedy_evaluate(trainer.net, sequences, trainer.config.env)["uti"]
     baseline = random_utilization(sequences)
     assert trained > baseline + 0.05, (trained, baseline)
+
+
+def test_bf16_without_native_support_runs_fp32_and_says_so(monkeypatch):
+    """On a CPU without bf16 arithmetic a bf16 preset would crawl (emulated): the trainer runs
+    fp32 instead, step for step the same as an fp32 run, and carries a note saying so."""
+    monkeypatch.setattr(ppo_module, "native_bf16", lambda device: False)
+    asked = PPOTrainer(tiny_config(seed=3, bf16_rollout=True, bf16_update=True))
+    plain = PPOTrainer(tiny_config(seed=3))
+    assert not (asked.bf16_rollout or asked.bf16_update) and "fp32" in asked.precision_note
+    assert plain.precision_note is None
+    for _ in range(2):
+        assert asked.iterate()["policy_loss"] == plain.iterate()["policy_loss"]
+    for a, b in zip(asked.net.parameters(), plain.net.parameters()):
+        assert torch.equal(a, b)
+
+
+def test_bench_train_reports_the_precision_it_ran_in(monkeypatch):
+    """`bench train --preset paper-bf16` on a CPU without native bf16 measures fp32 and says so."""
+    from types import SimpleNamespace
+
+    from policy.train_benchmark import bench_train
+
+    monkeypatch.setattr(ppo_module, "native_bf16", lambda device: False)
+    result = bench_train(SimpleNamespace(preset="paper-bf16", seconds=0.01))
+    assert result["steps"] == 3 * result["batch"] and result["steps_per_s"] > 0
+    assert result["bf16_rollout"] is False and result["bf16_update"] is False
