@@ -167,7 +167,7 @@ class PPOTrainer:
         self.bf16_rollout, self.bf16_update = ppo.bf16_rollout and bf16, ppo.bf16_update and bf16
         self.precision_note = (
             None if bf16 or not (ppo.bf16_rollout or ppo.bf16_update)
-            else f"bf16 autocast asked for, but {self.device.type} has no native bf16 (AMX or AVX512-BF16): running fp32"
+            else f"bf16 autocast asked for, but this {self.device.type} has no native bf16: running fp32"
         )
         torch.manual_seed(config.seed)  # network initialization
         self.net = GOPTNetwork(config.network).to(self.device)

@@ -79,7 +79,11 @@ class TrainingRun:
         self.best_eval_uti = -math.inf
         self.wall_s = 0.0
         self.init_from: dict | None = None
+        self.notes: list[str] = []  # what the caller should tell the user before the run starts
         if state_path.exists():
+            if options.init_from is not None:
+                self.notes.append(f"{out} holds a run, so it resumes from its own state; "
+                                  f"--init-from {options.init_from} only seeds a new run")
             state, tensors = read_train_state(state_path)
             saved = TrainConfig.from_dict(state["config"])
             config = replace(saved, ppo=replace(saved.ppo, total_steps=config.ppo.total_steps))
@@ -94,6 +98,8 @@ class TrainingRun:
             if options.init_from is not None:
                 self.init_from = self._start_from(Path(options.init_from))
         self.config = self.trainer.config
+        if self.trainer.precision_note:
+            self.notes.append(self.trainer.precision_note)
         self.eval_data = (
             eval_dataset_for(options.eval_dataset, self.config.env.bin_size, options.eval_instances)
             if options.eval_every > 0 and options.eval_instances > 0

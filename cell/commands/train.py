@@ -106,7 +106,7 @@ def build_config(args: argparse.Namespace):
 
 def run(args: argparse.Namespace) -> int:
     from cell.cli import print_json
-    from policy.training import STATE_FILE, RunOptions, TrainingRun, set_threads
+    from policy.training import RunOptions, TrainingRun, set_threads
 
     if args.device == "cuda":
         import torch
@@ -126,12 +126,9 @@ def run(args: argparse.Namespace) -> int:
     )
     if args.eval_dataset is not None:
         options = replace(options, eval_dataset=args.eval_dataset)
-    if args.init_from is not None and (args.out / STATE_FILE).exists():
-        print(f"note: {args.out} holds a run, so it resumes from its own state; --init-from {args.init_from} "
-              "only seeds a new run", file=sys.stderr)
     training = TrainingRun(config, options, resume=True if args.resume else None)
-    if training.trainer.precision_note:
-        print(f"note: {training.trainer.precision_note}", file=sys.stderr)
+    for note in training.notes:
+        print(f"note: {note}", file=sys.stderr)
     summary = training.run()
     if args.json:
         print_json(summary)
