@@ -4,17 +4,46 @@ Runs a preset of `policy.ppo.PRESETS` (default `paper`: 128 envs x 5 steps, mini
 128, one pass) on Bin-(10 S) after two warm-up updates. Reports wall-clock steps/s and, because the machine is
 shared, also steps per CPU-second of this process (what the loop costs, whatever
 else is running).
+
+It also counts the FLOPs of one more iteration (`torch.utils.flop_counter`: the matmuls of
+rollout, GAE and update) and times a large fp32 matmul on the same threads, so the
+result says how far the loop is from this machine's arithmetic limit:
+`steps_per_s_at_matmul_peak` is the rate if every FLOP ran as fast as that matmul.
+The EMS counts, and with them the padded batch shapes and the FLOPs, depend on the
+policy, so `--init-from CKPT` starts from a trained checkpoint's weights.
 """
 
 from __future__ import annotations
 
 import time
 from dataclasses import replace
+from pathlib import Path
 
 import torch
+from torch.utils.flop_counter import FlopCounterMode
 
 from policy.errors import InputError
 from policy.ppo import PRESETS, EnvConfig, PPOTrainer, TrainConfig
+from policy.training import start_from_checkpoint
+
+
+def matmul_gflops(n: int = 1024, seconds: float = 0.3) -> float:
+    """fp32 GFLOP/s of an n x n x n matmul on the current threads: the arithmetic ceiling."""
+    a, b = torch.randn(n, n), torch.randn(n, n)
+    a @ b  # warm-up
+    reps, t0 = 0, time.perf_counter()
+    while reps < 3 or time.perf_counter() - t0 < seconds:
+        a @ b
+        reps += 1
+    return 2 * n**3 * reps / (time.perf_counter() - t0) / 1e9
+
+
+def flops_per_step(trainer: PPOTrainer) -> float:
+    """FLOPs of one more iteration (rollout + GAE + update) per env step."""
+    before = trainer.global_step
+    with FlopCounterMode(display=False) as counter:
+        trainer.iterate()
+    return counter.get_total_flops() / (trainer.global_step - before)
 
 
 def bench_train(args) -> dict:
@@ -28,6 +57,9 @@ def bench_train(args) -> dict:
     base = TrainConfig.from_dict(PRESETS[preset])
     config = replace(base, env=EnvConfig(bin_size=(10 * scale,) * 3))
     trainer = PPOTrainer(config)
+    init_from = getattr(args, "init_from", None)
+    if init_from is not None:
+        start_from_checkpoint(trainer, Path(init_from))
     for _ in range(2):  # warm-up: numba cache, allocator, oneDNN primitives
         trainer.iterate()
     start_step = trainer.global_step
@@ -37,6 +69,8 @@ def bench_train(args) -> dict:
         rows.append(trainer.iterate())
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     steps = trainer.global_step - start_step
+    mflop = flops_per_step(trainer) / 1e6
+    peak = matmul_gflops()
     return {
         "subject": "train",
         "preset": preset,
@@ -44,6 +78,7 @@ def bench_train(args) -> dict:
         "num_envs": config.ppo.num_envs,
         "batch": config.ppo.batch_size,
         "threads": torch.get_num_threads(),
+        "init_from": None if init_from is None else str(init_from),
         "bf16_rollout": trainer.bf16_rollout,  # as run: a preset's bf16 falls back to fp32 without native bf16
         "bf16_update": trainer.bf16_update,
         "steps": steps,
@@ -52,4 +87,8 @@ def bench_train(args) -> dict:
         "steps_per_cpu_s": steps / cpu,
         "rollout_cpu_s_per_update": sum(r["rollout_cpu_s"] for r in rows) / len(rows),
         "update_cpu_s_per_update": sum(r["update_cpu_s"] for r in rows) / len(rows),
+        "mflop_per_step": mflop,
+        "achieved_gflops": steps / wall * mflop / 1e3,
+        "matmul_gflops": peak,
+        "steps_per_s_at_matmul_peak": peak * 1e3 / mflop,
     }

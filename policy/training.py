@@ -64,6 +64,16 @@ def eval_dataset_for(path: Path, bin_size: tuple[int, int, int], instances: int)
     return data.with_bin(bin_size)
 
 
+def start_from_checkpoint(trainer: PPOTrainer, path: Path) -> dict:
+    """Load a policy checkpoint's weights into a fresh trainer (fine-tuning: Adam, lr
+    schedule and step count start anew); returns its provenance for the records."""
+    net, meta = load_policy_checkpoint(path)
+    if net.config != trainer.net.config:
+        raise InputError(f"--init-from {path}: network {net.config} does not match this run's {trainer.net.config}")
+    trainer.net.load_state_dict(net.state_dict())
+    return {"path": str(path), "env_steps": meta.get("env_steps"), "eval": meta.get("eval")}
+
+
 class TrainingRun:
     def __init__(self, config: TrainConfig, options: RunOptions, resume: bool | None = None):
         """resume None: continue when the directory has a state, else start fresh;
@@ -96,7 +106,7 @@ class TrainingRun:
         else:
             self.trainer = PPOTrainer(config, device=options.device)
             if options.init_from is not None:
-                self.init_from = self._start_from(Path(options.init_from))
+                self.init_from = start_from_checkpoint(self.trainer, Path(options.init_from))
         self.config = self.trainer.config
         if self.trainer.precision_note:
             self.notes.append(self.trainer.precision_note)
@@ -105,15 +115,6 @@ class TrainingRun:
             if options.eval_every > 0 and options.eval_instances > 0
             else None
         )
-
-    def _start_from(self, path: Path) -> dict:
-        """Load a policy checkpoint's weights into the fresh trainer (fine-tuning: Adam,
-        lr schedule and step count start anew); returns its provenance for the records."""
-        net, meta = load_policy_checkpoint(path)
-        if net.config != self.trainer.net.config:
-            raise InputError(f"--init-from {path}: network {net.config} does not match this run's {self.trainer.net.config}")
-        self.trainer.net.load_state_dict(net.state_dict())
-        return {"path": str(path), "env_steps": meta.get("env_steps"), "eval": meta.get("eval")}
 
     # ------------------------------------------------------------------ log
     @staticmethod

@@ -9,6 +9,7 @@ from policy.env import BatchedPackingEnv
 from policy.network import NetworkConfig
 from policy.observation import reindex_action
 import policy.ppo as ppo_module
+from cli_helpers import rejection_line
 from policy.ppo import EnvConfig, PPOConfig, PPOTrainer, TrainConfig, gae, greedy_evaluate
 
 TINY_TYPES = ((2, 3, 1), (3, 2, 2), (1, 2, 3), (2, 2, 2), (3, 3, 1), (1, 4, 2))
@@ -133,13 +134,32 @@ def test_bf16_without_native_support_runs_fp32_and_says_so(monkeypatch):
         assert torch.equal(a, b)
 
 
-def test_bench_train_reports_the_precision_it_ran_in(monkeypatch):
-    """`bench train --preset paper-bf16` on a CPU without native bf16 measures fp32 and says so."""
+def test_bench_train_reports_the_precision_it_ran_in(monkeypatch, tmp_path):
+    """`bench train --preset paper-bf16` on a CPU without native bf16 measures fp32 and says so;
+    it starts from `--init-from`'s weights and puts its FLOP rate beside the matmul ceiling."""
     from types import SimpleNamespace
 
+    from policy.checkpoint import save_policy
+    from policy.network import GOPTNetwork
     from policy.train_benchmark import bench_train
 
+    save_policy(tmp_path / "start.safetensors", GOPTNetwork(), {})
     monkeypatch.setattr(ppo_module, "native_bf16", lambda device: False)
-    result = bench_train(SimpleNamespace(preset="paper-bf16", seconds=0.01))
+    result = bench_train(SimpleNamespace(preset="paper-bf16", seconds=0.01, init_from=tmp_path / "start.safetensors"))
     assert result["steps"] == 3 * result["batch"] and result["steps_per_s"] > 0
     assert result["bf16_rollout"] is False and result["bf16_update"] is False
+    assert result["init_from"] == str(tmp_path / "start.safetensors")
+    assert result["achieved_gflops"] == pytest.approx(result["steps_per_s"] * result["mflop_per_step"] / 1e3)
+    assert result["steps_per_s_at_matmul_peak"] == pytest.approx(1e3 * result["matmul_gflops"] / result["mflop_per_step"])
+    # a forward pass alone of one Bin-10 state: at least 3 blocks x 2 streams x 6 128x128 linears on 4 tokens
+    assert result["mflop_per_step"] > 3 * 2 * 6 * 2 * 128 * 128 * 4 / 1e6
+
+
+def test_bench_train_rejects_a_checkpoint_of_another_network(tmp_path, capsys):
+    from cell.cli import main
+    from policy.checkpoint import save_policy
+    from policy.network import GOPTNetwork
+
+    save_policy(tmp_path / "wide.safetensors", GOPTNetwork(NetworkConfig(embed_dim=64)), {})
+    rc = main(["bench", "train", "--seconds", "0.01", "--init-from", str(tmp_path / "wide.safetensors")])
+    assert "does not match" in rejection_line(rc, capsys.readouterr().err)
