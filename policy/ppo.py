@@ -127,11 +127,16 @@ PRESETS: dict[str, dict] = {
 }
 
 
+def padded_length(longest: int, n_max: int) -> int:
+    """EMS slots a batch keeps: its longest list rounded up to a multiple of `PAD_MULTIPLE`,
+    at least one, at most the env's N."""
+    return min(-(-max(longest, 1) // PAD_MULTIPLE) * PAD_MULTIPLE, n_max)
+
+
 def batch_to_device(obs: dict[str, np.ndarray | torch.Tensor], device: torch.device) -> dict[str, torch.Tensor]:
-    """Numpy or torch observation arrays -> tensors on `device`, padded to the longest EMS
-    list rounded up to a multiple of `PAD_MULTIPLE` (at most the env's N)."""
+    """Numpy or torch observation arrays -> tensors on `device`, padded to `padded_length`."""
     t = {k: torch.as_tensor(obs[k]) for k in OBS_KEYS}
-    n = min(-(-max(int(t["n_ems"].max()), 1) // PAD_MULTIPLE) * PAD_MULTIPLE, t["ems"].shape[1])
+    n = padded_length(int(t["n_ems"].max()), t["ems"].shape[1])
     return {
         "ems": t["ems"][:, :n].to(device),
         "ems_mask": t["ems_mask"][:, :n].to(device),

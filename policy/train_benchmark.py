@@ -19,11 +19,12 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
 from policy.errors import InputError
-from policy.ppo import PRESETS, EnvConfig, PPOTrainer, TrainConfig
+from policy.ppo import PRESETS, EnvConfig, PPOTrainer, TrainConfig, padded_length
 from policy.training import start_from_checkpoint
 
 
@@ -36,6 +37,22 @@ def matmul_gflops(n: int = 1024, seconds: float = 0.3) -> float:
         a @ b
         reps += 1
     return 2 * n**3 * reps / (time.perf_counter() - t0) / 1e9
+
+
+def token_fill(trainer: PPOTrainer) -> tuple[float, float]:
+    """Share of the EMS and item tokens in the last rollout's batches (rollout chunks, then
+    update minibatches) that are real rather than padding."""
+    n_ems = trainer.buf["n_ems"].numpy()
+    n_items, n_max = trainer.buf["item"].shape[2], trainer.config.env.n_ems
+
+    def fill(batches: list[np.ndarray]) -> float:
+        real = sum(int(b.sum()) + n_items * len(b) for b in batches)
+        return real / sum((padded_length(int(b.max()), n_max) + n_items) * len(b) for b in batches)
+
+    chunks = [np.sort(row)[part] for row in n_ems
+              for part in np.array_split(np.arange(len(row)), trainer.config.ppo.rollout_chunks)]
+    flat = n_ems.reshape(-1)
+    return fill(chunks), fill([flat[idx] for idx in trainer.minibatches(flat)])
 
 
 def flops_per_step(trainer: PPOTrainer) -> float:
@@ -69,6 +86,7 @@ def bench_train(args) -> dict:
         rows.append(trainer.iterate())
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     steps = trainer.global_step - start_step
+    rollout_fill, update_fill = token_fill(trainer)
     mflop = flops_per_step(trainer) / 1e6
     peak = matmul_gflops()
     return {
@@ -87,6 +105,8 @@ def bench_train(args) -> dict:
         "steps_per_cpu_s": steps / cpu,
         "rollout_cpu_s_per_update": sum(r["rollout_cpu_s"] for r in rows) / len(rows),
         "update_cpu_s_per_update": sum(r["update_cpu_s"] for r in rows) / len(rows),
+        "rollout_token_fill": rollout_fill,  # real / padded tokens in the last rollout's batches
+        "update_token_fill": update_fill,
         "mflop_per_step": mflop,
         "achieved_gflops": steps / wall * mflop / 1e3,
         "matmul_gflops": peak,

@@ -149,10 +149,26 @@ def test_bench_train_reports_the_precision_it_ran_in(monkeypatch, tmp_path):
     assert result["steps"] == 3 * result["batch"] and result["steps_per_s"] > 0
     assert result["bf16_rollout"] is False and result["bf16_update"] is False
     assert result["init_from"] == str(tmp_path / "start.safetensors")
+    assert 0 < result["rollout_token_fill"] <= 1 and 0 < result["update_token_fill"] <= 1
     assert result["achieved_gflops"] == pytest.approx(result["steps_per_s"] * result["mflop_per_step"] / 1e3)
     assert result["steps_per_s_at_matmul_peak"] == pytest.approx(1e3 * result["matmul_gflops"] / result["mflop_per_step"])
     # a forward pass alone of one Bin-10 state: at least 3 blocks x 2 streams x 6 128x128 linears on 4 tokens
     assert result["mflop_per_step"] > 3 * 2 * 6 * 2 * 128 * 128 * 4 / 1e6
+
+
+def test_token_fill_counts_real_tokens_against_the_padded_batches():
+    """Hand-worked: 8 envs x 4 steps, 2 item tokens, padding to multiples of 8. Every step one
+    env has 9 EMSs and seven have 3: a rollout batch keeps 16 slots, (9 + 7*3 + 8*2) / (8*18).
+    Minibatches of 16, bucketed: 16 threes (padded to 8: 80 of 160 tokens real), then 12
+    threes and the 4 nines (padded to 16: 104 of 288)."""
+    from policy.train_benchmark import token_fill
+
+    trainer = PPOTrainer(tiny_config(num_envs=8, num_steps=4, minibatch_size=16))
+    trainer.buf["n_ems"][:] = 3
+    trainer.buf["n_ems"][:, 5] = 9
+    rollout, update = token_fill(trainer)
+    assert rollout == pytest.approx(46 / 144)
+    assert update == pytest.approx((80 + 104) / (160 + 288))
 
 
 def test_bench_train_rejects_a_checkpoint_of_another_network(tmp_path, capsys):
