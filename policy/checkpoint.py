@@ -30,6 +30,7 @@ from policy.network import GOPTNetwork, NetworkConfig
 
 POLICY_FORMAT = "gopt-cell/gopt-policy/1"
 STATE_FORMAT = "gopt-cell/train-state/1"
+CPU_GENERATOR_BYTES = 5056  # a CPU torch.Generator's state (Mersenne Twister); CUDA's is 16 bytes
 
 
 # ----------------------------------------------------------------------------- atomic writes
@@ -157,6 +158,7 @@ def save_train_state(path: Path, trainer, extra: dict) -> None:
         "config": trainer.config.to_dict(),
         "global_step": trainer.global_step,
         "updates": trainer.updates,
+        "device": trainer.device.type,  # whose generator "rng.torch" is
         "param_groups": opt["param_groups"],
         "np_rng": trainer.np_rng.bit_generator.state,
         "env_rng": env_state["rng"],
@@ -179,17 +181,25 @@ def read_train_state(path: str | Path) -> tuple[dict, dict[str, torch.Tensor]]:
     return state, tensors
 
 
-def restore_train_state(trainer, state: dict, tensors: dict[str, torch.Tensor], source: Path) -> None:
-    """Load a state written by `save_train_state` into a trainer built with the same config."""
+def restore_train_state(trainer, state: dict, tensors: dict[str, torch.Tensor], source: Path) -> str | None:
+    """Load a state written by `save_train_state` into a trainer built with the same config.
+
+    A state saved on another device type (a CPU run moved to a GPU, or back) carries over
+    everything but the action sampler's generator, whose state is device-specific: that
+    one is reseeded from the seed and step count, and the returned note says so."""
     load_weights(trainer.net, {k[4:]: v for k, v in tensors.items() if k.startswith("net.")}, source)
     opt_state: dict[int, dict[str, torch.Tensor]] = {}
     for name, value in tensors.items():
         if name.startswith("optim."):
             _, idx, key = name.split(".", 2)
-            opt_state.setdefault(int(idx), {})[key] = value
+            opt_state.setdefault(int(idx), {})[key] = value.clone()  # Adam updates its state in place
     try:
         trainer.optimizer.load_state_dict({"state": opt_state, "param_groups": state["param_groups"]})
-        trainer.torch_rng.set_state(tensors["rng.torch"])
+        saved_on = state.get("device") or ("cpu" if tensors["rng.torch"].numel() == CPU_GENERATOR_BYTES else "cuda")
+        if saved_on == trainer.device.type:
+            trainer.torch_rng.set_state(tensors["rng.torch"])
+        else:
+            trainer.torch_rng.manual_seed(trainer.config.seed + 1 + int(state["global_step"]))
         arrays = {k[4:]: v.numpy() for k, v in tensors.items() if k.startswith("env.")}
         trainer.env.set_state({"arrays": arrays, "rng": state["env_rng"]})
         trainer.obs = trainer.env.observation()
@@ -198,4 +208,9 @@ def restore_train_state(trainer, state: dict, tensors: dict[str, torch.Tensor], 
         trainer.updates = int(state["updates"])
     except (KeyError, ValueError, RuntimeError, TypeError) as exc:
         raise InputError(f"training state {source} does not match this run: {exc}") from None
+    if saved_on == trainer.device.type:
+        return None
+    return (f"{source} was saved on {saved_on} and resumes on {trainer.device.type}: weights, Adam, "
+            "environments and schedule carry over, the action sampler is reseeded (seed + step), "
+            "so the run goes on deterministically but not bit for bit as it would have")
 

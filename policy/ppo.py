@@ -24,6 +24,7 @@ import numpy as np
 import torch
 
 from policy.env import BatchedPackingEnv
+from policy.errors import InputError
 from policy.network import GOPTNetwork, NetworkConfig, masked_entropy, masked_log_softmax
 from policy.observation import N_EMS, reindex_action
 
@@ -58,6 +59,17 @@ class PPOConfig:
     @property
     def batch_size(self) -> int:
         return self.num_envs * self.num_steps
+
+
+def resolve_device(name: str) -> torch.device:
+    """'auto' -> CUDA when there is one, else the CPU; InputError for a device this machine lacks."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name not in ("cpu", "cuda"):
+        raise InputError(f"unknown device '{name}'; choose auto, cpu or cuda")
+    if name == "cuda" and not torch.cuda.is_available():
+        raise InputError("--device cuda: no CUDA device available")
+    return torch.device(name)
 
 
 def native_bf16(device: torch.device) -> bool:

@@ -24,18 +24,22 @@ import torch
 from torch.utils.flop_counter import FlopCounterMode
 
 from policy.errors import InputError
-from policy.ppo import PRESETS, EnvConfig, PPOTrainer, TrainConfig, padded_length
+from policy.ppo import PRESETS, EnvConfig, PPOTrainer, TrainConfig, padded_length, resolve_device
 from policy.training import start_from_checkpoint
 
 
-def matmul_gflops(n: int = 1024, seconds: float = 0.3) -> float:
-    """fp32 GFLOP/s of an n x n x n matmul on the current threads: the arithmetic ceiling."""
-    a, b = torch.randn(n, n), torch.randn(n, n)
+def matmul_gflops(device: torch.device, n: int = 1024, seconds: float = 0.3) -> float:
+    """fp32 GFLOP/s of an n x n x n matmul on `device` (a CPU: on the current threads):
+    the arithmetic ceiling."""
+    a, b = torch.randn(n, n, device=device), torch.randn(n, n, device=device)
+    sync = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)
     a @ b  # warm-up
+    sync()
     reps, t0 = 0, time.perf_counter()
     while reps < 3 or time.perf_counter() - t0 < seconds:
         a @ b
         reps += 1
+        sync()
     return 2 * n**3 * reps / (time.perf_counter() - t0) / 1e9
 
 
@@ -73,14 +77,15 @@ def bench_train(args) -> dict:
         raise InputError(f"unknown preset '{preset}'; choose from {', '.join(PRESETS)}")
     base = TrainConfig.from_dict(PRESETS[preset])
     config = replace(base, env=EnvConfig(bin_size=(10 * scale,) * 3))
-    trainer = PPOTrainer(config)
+    device = resolve_device(getattr(args, "device", None) or "auto")
+    trainer = PPOTrainer(config, device=device.type)
     init_from = getattr(args, "init_from", None)
     if init_from is not None:
         start_from_checkpoint(trainer, Path(init_from))
     for _ in range(2):  # warm-up: numba cache, allocator, oneDNN primitives
         trainer.iterate()
     start_step = trainer.global_step
-    t0, c0 = time.perf_counter(), time.process_time()
+    t0, c0 = time.perf_counter(), time.process_time()  # iterate() ends on the host (.item()): no sync needed
     rows = []
     while len(rows) < 3 or time.perf_counter() - t0 < seconds:
         rows.append(trainer.iterate())
@@ -88,13 +93,14 @@ def bench_train(args) -> dict:
     steps = trainer.global_step - start_step
     rollout_fill, update_fill = token_fill(trainer)
     mflop = flops_per_step(trainer) / 1e6
-    peak = matmul_gflops()
+    peak = matmul_gflops(device)
     return {
         "subject": "train",
         "preset": preset,
         "bin": list(config.env.bin_size),
         "num_envs": config.ppo.num_envs,
         "batch": config.ppo.batch_size,
+        "device": device.type,
         "threads": torch.get_num_threads(),
         "init_from": None if init_from is None else str(init_from),
         "bf16_rollout": trainer.bf16_rollout,  # as run: a preset's bf16 falls back to fp32 without native bf16

@@ -98,7 +98,8 @@ class TrainingRun:
             saved = TrainConfig.from_dict(state["config"])
             config = replace(saved, ppo=replace(saved.ppo, total_steps=config.ppo.total_steps))
             self.trainer = PPOTrainer(config, device=options.device)
-            restore_train_state(self.trainer, state, tensors, state_path)
+            if (moved := restore_train_state(self.trainer, state, tensors, state_path)) is not None:
+                self.notes.append(moved)
             self.best_eval_uti = float(state.get("best_eval_uti", -math.inf))
             self.wall_s = float(state.get("wall_s", 0.0))
             self.init_from = state.get("init_from")
@@ -192,7 +193,7 @@ class TrainingRun:
         next_eval = (tr.global_step // opts.eval_every + 1) * opts.eval_every if opts.eval_every > 0 else math.inf
         next_ckpt = (tr.global_step // opts.checkpoint_every + 1) * opts.checkpoint_every
         bar = tqdm(total=total, initial=min(tr.global_step, total), unit="step", unit_scale=True,
-                   disable=not opts.progress, desc="train")
+                   disable=not opts.progress, desc=f"train ({opts.device})")
         while tr.global_step < total:
             t0 = time.perf_counter()
             pending.append(tr.iterate())
@@ -228,6 +229,7 @@ class TrainingRun:
             "env_steps": tr.global_step,
             "updates": tr.updates,
             "out": str(opts.out_dir),
+            "device": opts.device,
             "best_eval_uti": self.best_eval_uti if self.best_eval_uti > -math.inf else None,
             "last_eval": last_eval,
             "wall_s": self.wall_s,

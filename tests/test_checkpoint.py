@@ -63,6 +63,37 @@ def test_resume_continues_bit_exactly(tmp_path):
         assert np.array_equal(straight.obs[k], resumed.obs[k])
 
 
+def test_a_state_from_another_device_resumes_with_a_reseeded_sampler(tmp_path):
+    """A GPU run's state (its 16-byte CUDA generator) resumes on this CPU: weights, Adam,
+    envs and step count carry over, the sampler is reseeded from seed + step, so two such
+    resumes agree with each other, and the restore says so. A state with the device
+    unrecorded (written before it was) but a CPU generator resumes bit-exactly."""
+    config = tiny_config(seed=3, num_envs=8, num_steps=4, minibatch_size=16)
+    trainer = PPOTrainer(config)
+    for _ in range(2):
+        trainer.iterate()
+    save_train_state(tmp_path / "s.safetensors", trainer, {})
+    state, tensors = read_train_state(tmp_path / "s.safetensors")
+    assert state["device"] == "cpu"
+    gpu_state = {**state, "device": "cuda"}
+    gpu_tensors = {**tensors, "rng.torch": torch.zeros(16, dtype=torch.uint8)}
+    runs = []
+    for _ in range(2):
+        resumed = PPOTrainer(config)
+        note = restore_train_state(resumed, gpu_state, gpu_tensors, tmp_path / "s.safetensors")
+        assert "saved on cuda and resumes on cpu" in note
+        assert weights_equal(resumed.net, trainer.net) and resumed.global_step == trainer.global_step
+        resumed.iterate()
+        runs.append(resumed)
+    assert weights_equal(runs[0].net, runs[1].net)
+    unrecorded = {k: v for k, v in state.items() if k != "device"}
+    old = PPOTrainer(config)
+    assert restore_train_state(old, unrecorded, tensors, tmp_path / "s.safetensors") is None
+    old.iterate()
+    trainer.iterate()
+    assert weights_equal(old.net, trainer.net)
+
+
 def test_training_run_resumes_after_stop(tmp_path):
     """The CLI-level run: 2 checkpointed segments give the same weights as one run."""
     def options(out):
@@ -214,4 +245,15 @@ def test_train_cli_rejects_bad_config(tmp_path, capsys):
     bad.write_text("[ppo]\nnot_a_field = 1\n")
     assert main(["train", "--config", str(bad), "--out", str(tmp_path / "r"), "--no-progress"]) == 2
     assert "not_a_field" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()
+
+
+def test_device_auto_is_this_machine_and_a_missing_gpu_is_one_line(tmp_path, capsys, monkeypatch):
+    from policy.ppo import resolve_device
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    assert resolve_device("auto") == torch.device("cpu")
+    for argv in (["train", "--out", str(tmp_path / "r"), "--device", "cuda", "--no-progress"],
+                 ["bench", "train", "--device", "cuda", "--seconds", "0.01"]):
+        assert "no CUDA device" in rejection_line(main(argv), capsys.readouterr().err, argv)
     assert not (tmp_path / "r").exists()

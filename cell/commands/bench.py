@@ -26,6 +26,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--num-envs", type=int, default=64, help="parallel environments")
     parser.add_argument("--seconds", type=float, default=3.0, help="measured duration")
     parser.add_argument("--preset", help="train: training preset (default paper)")
+    parser.add_argument("--device", choices=("auto", "cpu", "cuda"),
+                        help="train: where the network runs (default auto: CUDA when there is one)")
     parser.add_argument("--init-from", metavar="CKPT",
                         help="train: start from this policy checkpoint's weights (its EMS counts set the batch shapes)")
     episode = parser.add_argument_group("episode")

@@ -30,7 +30,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--preset", default="paper", help="named settings from policy.ppo.PRESETS (default: paper)")
     parser.add_argument("--out", type=Path, default=Path("runs/train"), help="run directory (default runs/train)")
     parser.add_argument("--total-steps", type=int, help="env steps to train for (also the lr-decay horizon)")
-    parser.add_argument("--device", default="cpu", choices=("cpu", "cuda"))
+    parser.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"),
+                        help="auto (default): CUDA when there is one, else the CPU; a run resumes on either")
     parser.add_argument("--seed", type=int)
     parser.add_argument("--threads", type=int, help="torch CPU threads (e.g. 1 to leave a core free)")
     parser.add_argument("--eval-every", type=int, default=200_000, help="env steps between evaluations (0: none)")
@@ -108,16 +109,14 @@ def run(args: argparse.Namespace) -> int:
     from cell.cli import print_json
     from policy.training import RunOptions, TrainingRun, set_threads
 
-    if args.device == "cuda":
-        import torch
+    from policy.ppo import resolve_device
 
-        if not torch.cuda.is_available():
-            raise InputError("--device cuda: no CUDA device available")
+    device = resolve_device(args.device)
     set_threads(args.threads)
     config = build_config(args)
     options = RunOptions(
         out_dir=args.out,
-        device=args.device,
+        device=device.type,
         eval_every=args.eval_every,
         eval_instances=args.eval_instances,
         checkpoint_every=max(1, args.checkpoint_every),
@@ -133,5 +132,6 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print_json(summary)
     else:
-        print(f"trained to {summary['env_steps']} env steps in {summary['out']}; best eval Uti {summary['best_eval_uti']}")
+        print(f"trained to {summary['env_steps']} env steps in {summary['out']} on {summary['device']}; "
+              f"best eval Uti {summary['best_eval_uti']}")
     return 0
