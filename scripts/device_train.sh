@@ -23,7 +23,7 @@ cp docs/gopt_rs10_ft/train.csv "$run/train.csv"
 "$python" -c "import torch; print('torch', torch.__version__, 'cuda:', torch.cuda.is_available() and torch.cuda.get_device_name(0))"
 # Killed at the deadline: the run keeps its last checkpoint (every 100k steps, written
 # atomically), as after any kill.
-PYTHONPATH=$PWD PYTHONUNBUFFERED=1 timeout --signal=INT "$((minutes * 60))" \
+PYTHONPATH=$PWD PYTHONUNBUFFERED=1 timeout --signal=TERM "$((minutes * 60))" \
   "$python" -m cell train --out "$run" --total-steps "$total" --eval-every 200000 --eval-instances 100 \
   --checkpoint-every 100000 --no-progress || echo "train stopped (exit $?)"
 for f in state.safetensors train.csv curve.png latest.safetensors latest.json best.safetensors best.json; do
