@@ -242,6 +242,11 @@ class PPOTrainer:
         return ppo.learning_rate * max(0.0, 1.0 - self.updates / self.total_updates())
 
     # ------------------------------------------------------------------ rollout
+    def rollout_groups(self, n_ems: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        """Env indices of one rollout step's forward passes: sorted by EMS count into
+        `rollout_chunks` groups, each padded to its own longest list."""
+        return torch.argsort(n_ems, stable=True).tensor_split(self.config.ppo.rollout_chunks)
+
     @torch.inference_mode()
     def collect(self) -> dict[str, list[float]]:
         """Fill the rollout buffer; returns the utilization and item counts of episodes that ended."""
@@ -249,9 +254,7 @@ class PPOTrainer:
         for t in range(self.config.ppo.num_steps):
             for k in OBS_KEYS:
                 self.buf[k][t] = torch.from_numpy(np.asarray(self.obs[k]))
-            # envs sorted by EMS count into chunks, each padded to its own longest list
-            order = torch.argsort(self.buf["n_ems"][t], stable=True)
-            for idx in order.tensor_split(self.config.ppo.rollout_chunks):
+            for idx in self.rollout_groups(self.buf["n_ems"][t]):
                 self.act(t, idx)
             action = self.actions[t]
             self.obs, reward, done, info = self.env.step(action.numpy())

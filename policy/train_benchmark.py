@@ -46,16 +46,15 @@ def matmul_gflops(device: torch.device, n: int = 1024, seconds: float = 0.3) -> 
 def token_fill(trainer: PPOTrainer) -> tuple[float, float]:
     """Share of the EMS and item tokens in the last rollout's batches (rollout chunks, then
     update minibatches) that are real rather than padding."""
-    n_ems = trainer.buf["n_ems"].numpy()
+    n_ems = trainer.buf["n_ems"]
     n_items, n_max = trainer.buf["item"].shape[2], trainer.config.env.n_ems
 
     def fill(batches: list[np.ndarray]) -> float:
         real = sum(int(b.sum()) + n_items * len(b) for b in batches)
         return real / sum((padded_length(int(b.max()), n_max) + n_items) * len(b) for b in batches)
 
-    chunks = [np.sort(row)[part] for row in n_ems
-              for part in np.array_split(np.arange(len(row)), trainer.config.ppo.rollout_chunks)]
-    flat = n_ems.reshape(-1)
+    chunks = [row[idx].numpy() for row in n_ems for idx in trainer.rollout_groups(row)]
+    flat = n_ems.reshape(-1).numpy()
     return fill(chunks), fill([flat[idx] for idx in trainer.minibatches(flat)])
 
 
