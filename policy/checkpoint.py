@@ -196,10 +196,11 @@ def restore_train_state(trainer, state: dict, tensors: dict[str, torch.Tensor], 
     try:
         trainer.optimizer.load_state_dict({"state": opt_state, "param_groups": state["param_groups"]})
         saved_on = state.get("device") or ("cpu" if tensors["rng.torch"].numel() == CPU_GENERATOR_BYTES else "cuda")
-        if saved_on == trainer.device.type:
-            trainer.torch_rng.set_state(tensors["rng.torch"])
-        else:
+        moved = saved_on != trainer.device.type
+        if moved:
             trainer.torch_rng.manual_seed(trainer.config.seed + 1 + int(state["global_step"]))
+        else:
+            trainer.torch_rng.set_state(tensors["rng.torch"])
         arrays = {k[4:]: v.numpy() for k, v in tensors.items() if k.startswith("env.")}
         trainer.env.set_state({"arrays": arrays, "rng": state["env_rng"]})
         trainer.obs = trainer.env.observation()
@@ -208,9 +209,7 @@ def restore_train_state(trainer, state: dict, tensors: dict[str, torch.Tensor], 
         trainer.updates = int(state["updates"])
     except (KeyError, ValueError, RuntimeError, TypeError) as exc:
         raise InputError(f"training state {source} does not match this run: {exc}") from None
-    if saved_on == trainer.device.type:
-        return None
     return (f"{source} was saved on {saved_on} and resumes on {trainer.device.type}: weights, Adam, "
             "environments and schedule carry over, the action sampler is reseeded (seed + step), "
-            "so the run goes on deterministically but not bit for bit as it would have")
+            "so the run goes on deterministically but not bit for bit as it would have") if moved else None
 

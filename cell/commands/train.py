@@ -107,9 +107,8 @@ def build_config(args: argparse.Namespace):
 
 def run(args: argparse.Namespace) -> int:
     from cell.cli import print_json
-    from policy.training import RunOptions, TrainingRun, set_threads
-
     from policy.ppo import resolve_device
+    from policy.training import RunOptions, TrainingRun, set_threads
 
     device = resolve_device(args.device)
     set_threads(args.threads)
