@@ -10,7 +10,7 @@ from typing import Any, Sequence
 
 from policy.errors import InputError
 
-SUBCOMMANDS = ("eval", "train", "bench", "run", "sweep", "video")
+SUBCOMMANDS = ("eval", "train", "bench", "run", "sweep", "video", "dataset")
 
 
 class _Parser(argparse.ArgumentParser):

@@ -15,8 +15,6 @@ shapes, wrong format) is a `policy.errors.InputError`.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -26,32 +24,12 @@ from safetensors import SafetensorError, safe_open
 from safetensors.torch import load_file, save_file
 
 from policy.errors import InputError
+from policy.files import atomic_write, atomic_write_text
 from policy.network import GOPTNetwork, NetworkConfig
 
 POLICY_FORMAT = "gopt-cell/gopt-policy/1"
 STATE_FORMAT = "gopt-cell/train-state/1"
 CPU_GENERATOR_BYTES = 5056  # a CPU torch.Generator's state (Mersenne Twister); CUDA's is 16 bytes
-
-
-# ----------------------------------------------------------------------------- atomic writes
-
-
-def atomic_write(path: Path, write) -> None:
-    """`write(tmp_path)` then rename onto `path`: readers never see a partial file."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    atomic_write(path, lambda tmp: Path(tmp).write_text(text))
 
 
 # ----------------------------------------------------------------------------- reading

@@ -3,7 +3,8 @@
 Format (SPEC §2): `bin_size` (3,), `items` (n, len, 3) integers, `item_types` (T, 3),
 `seed`, `description`. A bin scale s multiplies the bin and every item, so Bin-10/30/50/100
 use the same sequences; `with_bin` puts them (items optionally scaled) in any other bin,
-e.g. the real cell's 80 x 52 x 30 grid.
+e.g. the real cell's 80 x 52 x 30 grid. `sample_rs_dataset` draws new RS files; with its
+defaults it reproduces the shipped `rs10_test.npz` exactly.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from policy.errors import InputError
+from policy.files import atomic_write
 
 DEFAULT_DATASET = Path(__file__).parent / "data" / "rs10_test.npz"
 REQUIRED_KEYS = ("bin_size", "items")
@@ -119,3 +121,48 @@ def load_dataset(path: str | Path = DEFAULT_DATASET) -> Dataset:
         item_types=item_types.astype(np.int32),
         description=description,
     )
+
+
+def sample_rs_dataset(
+    instances: int = 1000,
+    length: int = 150,
+    seed: int = 7,
+    bin_size=(10, 10, 10),
+    item_scale: int = 1,
+) -> Dataset:
+    """`instances` RS sequences of `length` items, each drawn uniformly from the 125 types
+    {1..5}^3 times `item_scale` with `np.random.default_rng(seed)`. The defaults give
+    `rs10_test.npz` item for item."""
+    n = positive_scale(instances, "number of instances")
+    length = positive_scale(length, "sequence length")
+    k = positive_scale(item_scale, "item scale")
+    bin_size = tuple(int(v) for v in bin_size)
+    types = rs_item_types(k)
+    check_items_fit(bin_size, types)
+    items = types[np.random.default_rng(seed).integers(0, len(types), size=(n, length))]
+    L, W, H = bin_size
+    scale = "" if k == 1 else f" x{k}"
+    description = (
+        f"RS test set, {L}x{W}x{H} bin: {n} sequences of {length} items drawn uniformly "
+        f"from the 125 types {{1..5}}^3{scale}, numpy default_rng({seed})"
+    )
+    return Dataset(bin_size=bin_size, items=items, item_types=types, description=description)
+
+
+def save_dataset(path: str | Path, dataset: Dataset, seed: int) -> None:
+    """Write `dataset` in the SPEC §2 format (int16 sizes), atomically."""
+    if max(dataset.bin_size) > np.iinfo(np.int16).max:
+        raise InputError(f"bin size {dataset.bin_size} does not fit the format's int16")
+
+    def write(tmp: str) -> None:
+        with open(tmp, "wb") as f:  # a file object: np.savez would append ".npz" to a name
+            np.savez_compressed(
+                f,
+                bin_size=np.asarray(dataset.bin_size, np.int16),
+                items=dataset.items.astype(np.int16),
+                item_types=dataset.item_types.astype(np.int16),
+                seed=np.int64(seed),
+                description=np.str_(dataset.description),
+            )
+
+    atomic_write(Path(path), write)

@@ -21,8 +21,6 @@ import torch
 from tqdm import tqdm
 
 from policy.checkpoint import (
-    atomic_write,
-    atomic_write_text,
     load_policy_checkpoint,
     read_train_state,
     restore_train_state,
@@ -31,6 +29,7 @@ from policy.checkpoint import (
 )
 from policy.dataset import DEFAULT_DATASET, Dataset, load_dataset
 from policy.errors import InputError
+from policy.files import atomic_write, atomic_write_text
 from policy.ppo import PPOTrainer, TrainConfig, greedy_evaluate
 
 STATE_FILE = "state.safetensors"

@@ -86,6 +86,18 @@ def test_eval_on_the_real_cell_grid(capsys):
     assert result["uti"] * 80 * 52 * 30 == pytest.approx(27 * int(np.prod(seq[:packed], axis=1).sum()))
 
 
+def test_eval_on_the_cell_test_file_uses_its_own_bin(capsys):
+    """`--dataset rs_cell_test.npz` alone: the file's 80 x 52 x 30 bin, and its 300-item sequence
+    outlasts the bin (not exhausted)."""
+    from cell.cli import main
+    from policy.dataset import DEFAULT_DATASET
+
+    cell_file = DEFAULT_DATASET.with_name("rs_cell_test.npz")
+    assert main(["eval", "--policy", "bestfit", "--dataset", str(cell_file), "--instances", "1", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert result["bin"] == [80, 52, 30] and result["exhausted"] == 0.0 and 60 < result["num"] < 300
+
+
 @pytest.mark.parametrize(
     "args, message",
     [
