@@ -1,4 +1,5 @@
-"""`sweep.csv` and `sweep.png`: the buffer trade-off per (buffer, noise), with 95% intervals.
+"""`sweep.csv`, `sweep.png` and `sweep.md`: the buffer trade-off per (buffer, noise), with 95%
+intervals; `sweep.md` is the README's table, with how the failed episodes ended.
 
 Failure rates get Wilson score intervals (sound for small counts and rates near 0 or
 1); mean utilizations get a seeded percentile bootstrap, so the report is deterministic.
@@ -8,6 +9,8 @@ from __future__ import annotations
 
 import csv
 import math
+import re
+from collections import Counter
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -32,7 +35,7 @@ def wilson_interval(successes: int, n: int) -> tuple[float, float]:
 def bootstrap_mean_interval(values: Sequence[float], seed: int = 0) -> tuple[float, float]:
     if len(values) == 0:
         return (math.nan, math.nan)
-    x = np.asarray(values, dtype=float)
+    x = np.sort(np.asarray(values, dtype=float))  # sorted: the interval ignores the order workers finished in
     idx = np.random.default_rng(seed).integers(0, len(x), size=(BOOTSTRAP_SAMPLES, len(x)))
     means = x[idx].mean(axis=1)
     return (float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5)))
@@ -116,3 +119,87 @@ def write_plot(rows: Sequence[dict[str, Any]], path: str | Path) -> None:
     with atomic_output(path) as tmp:
         fig.savefig(tmp, dpi=120)
     plt.close(fig)
+
+
+# ----------------------------------------------------------------------------- how episodes ended
+
+PICK_SIDE = "pick"
+PLACEMENT = "placement"
+
+
+def _collision_target(detail: str) -> str:
+    """'carried box pressed against packing_bin/wall_front with 319 N' -> 'wall'."""
+    m = re.search(r"against (\S+)", detail)
+    target = m.group(1) if m else ""
+    if "wall" in target:
+        return "wall"
+    if "floor" in target:
+        return "floor"
+    return "placed-box" if target.startswith("box_") else target or "unknown"
+
+
+def episode_end(record: dict[str, Any]) -> tuple[str, str] | None:
+    """(side, label) of a non-successful episode, None for a success. The first failure decides:
+    a drop, or an IK failure putting a box back, is the pick side (the buffer cannot help it);
+    any other failure is the placement's; an `unpickable` end is the pick side."""
+    if record["success"]:
+        return None
+    if not record["failures"]:
+        return PICK_SIDE, record["end_reason"]
+    first = record["failures"][0]
+    kind, detail = first["kind"], first["detail"]
+    if kind == "dropped":
+        if detail.startswith("pick:"):
+            return PICK_SIDE, "dropped in the pick"
+        if "left the source bin without the cup" in detail:
+            return PICK_SIDE, "dropped (a box off the heap)"
+        return PICK_SIDE, "dropped while carried"
+    if kind == "ik" and detail.startswith("put back:"):
+        return PICK_SIDE, "ik putting a box back"
+    if kind == "collision":
+        return PLACEMENT, f"{_collision_target(detail)} collision"
+    return PLACEMENT, kind
+
+
+def _count_labels(labels: list[str]) -> str:
+    """['unpickable', 'toppled', 'unpickable'] -> 'unpickable x2, toppled'."""
+    counts = sorted(Counter(labels).items(), key=lambda kv: (-kv[1], kv[0]))
+    return ", ".join(label if n == 1 else f"{label} x{n}" for label, n in counts)
+
+
+def markdown_table(rows: Sequence[dict[str, Any]], records: Sequence[dict[str, Any]]) -> str:
+    """The README's sweep table: one line per row of `sweep_rows(records)`."""
+    ends: dict[tuple[str, float], dict[str, list[str]]] = {}
+    for r in records:
+        end = episode_end(r)
+        if end is not None:
+            ends.setdefault((r["noise"], r["buffer_cm"]), {}).setdefault(end[0], []).append(end[1])
+
+    def pct(v: float) -> str:
+        return "-" if math.isnan(v) else f"{100 * v:.1f}%"
+
+    lines = [
+        "| noise | buffer cm | successes | utilization, successful (95% CI) | all episodes | items "
+        "| episodes ended by a placement failure (its first kind) | pick-side ends | placement error mm mean / max |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for row in sorted(rows, key=lambda r: (r["noise"] != "nominal", r["noise"], r["buffer_cm"])):
+        side = ends.get((row["noise"], row["buffer_cm"]), {})
+        placement = side.get(PLACEMENT, [])
+        ci = row["utilization_success_ci_lo"], row["utilization_success_ci_hi"]
+        uti = pct(row["utilization_success_mean"])
+        if not math.isnan(ci[0]):
+            uti += f" ({100 * ci[0]:.1f}-{100 * ci[1]:.1f})"
+        lines.append(
+            f"| {row['noise']} | {row['buffer_cm']:g} | {row['successes']}/{row['episodes']} | {uti} "
+            f"| {pct(row['utilization_mean'])} | {row['items_packed_mean']:.1f} "
+            f"| {len(placement)}{f' ({_count_labels(placement)})' if placement else ''} "
+            f"| {_count_labels(side.get(PICK_SIDE, [])) or 0} "
+            f"| {row['placement_error_mm_mean']:.2f} / {row['placement_error_mm_max']:.1f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def write_markdown(rows: Sequence[dict[str, Any]], records: Sequence[dict[str, Any]], path: str | Path) -> None:
+    with atomic_output(path) as tmp:
+        Path(tmp).write_text(markdown_table(rows, records))

@@ -10,7 +10,15 @@ from cell.records import (
     EpisodeRecord, Failure, JsonlAppender, Stat, atomic_output, check_out_dir, read_jsonl,
     summarize, without_timings,
 )
-from cell.sweep_report import bootstrap_mean_interval, sweep_rows, wilson_interval, write_csv, write_plot
+from cell.sweep_report import (
+    bootstrap_mean_interval,
+    episode_end,
+    markdown_table,
+    sweep_rows,
+    wilson_interval,
+    write_csv,
+    write_plot,
+)
 from policy.errors import InputError
 
 SPEC_KEYS = {
@@ -120,3 +128,55 @@ def test_sweep_rows_csv_and_plot(tmp_path):
     assert len(lines) == 5 and lines[0].startswith("buffer_cm,noise,episodes,")
     assert (tmp_path / "sweep.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["sweep.csv", "sweep.png"]
+
+
+def _ended(seed, kind, detail, end_reason="failure"):
+    r = _record(seed, success=False, noise="high", buffer=0.0, kind=kind)
+    if kind:
+        r["failures"][0]["detail"] = detail
+    r["end_reason"] = end_reason
+    return r
+
+
+def test_the_first_failure_decides_how_an_episode_ended():
+    assert episode_end(_record(0)) is None
+    cases = [
+        (("collision", "carried box pressed against packing_bin/wall_left with 275 N"), ("placement", "wall collision")),
+        (("collision", "carried box pressed against box_09 with 616 N"), ("placement", "placed-box collision")),
+        (("collision", "carried box pressed against packing_bin/floor with 45 N"), ("placement", "floor collision")),
+        (("toppled", "tilted 31.3 deg"), ("placement", "toppled")),
+        (("dropped", "pick: box 13: suction moment 2.09 N m > 2.00 N m"), ("pick", "dropped in the pick")),
+        (("dropped", "box 20 left the source bin without the cup and fell outside the bins"),
+         ("pick", "dropped (a box off the heap)")),
+        (("dropped", "box 19: suction moment 3.10 N m > 2.00 N m"), ("pick", "dropped while carried")),
+        (("ik", "put back: no solution"), ("pick", "ik putting a box back")),
+        (("ik", "place: no solution"), ("placement", "ik")),
+    ]
+    for (kind, detail), expected in cases:
+        assert episode_end(_ended(1, kind, detail)) == expected, detail
+    assert episode_end(_ended(2, None, "", end_reason="unpickable")) == ("pick", "unpickable")
+    # a later failure does not change the verdict
+    r = _ended(3, "dropped", "pick: box 1: suction moment 2.5 N m > 2.00 N m")
+    r["failures"].append({"item": 3, "kind": "collision", "detail": "carried box pressed against box_02 with 90 N"})
+    assert episode_end(r) == ("pick", "dropped in the pick")
+
+
+def test_markdown_table_counts_each_end_once_per_episode():
+    records = [
+        _record(0, noise="high", buffer=0.0, uti=0.5),
+        _ended(1, "collision", "carried box pressed against packing_bin/wall_front with 300 N"),
+        _ended(2, "collision", "carried box pressed against packing_bin/wall_left with 200 N"),
+        _ended(3, "toppled", "tilted 40.0 deg"),
+        _ended(4, None, "", end_reason="unpickable"),
+        _record(0, noise="nominal", buffer=0.0, uti=0.6, placement=(1.0, 4.04)),
+    ]
+    lines = markdown_table(sweep_rows(records), records).splitlines()
+    assert len(lines) == 4 and lines[0].startswith("| noise | buffer cm | successes")
+    assert lines[2] == "| nominal | 0 | 1/1 | 60.0% (60.0-60.0) | 60.0% | 10.0 | 0 | 0 | 2.52 / 4.0 |"
+    assert lines[3] == ("| high | 0 | 1/5 | 50.0% (50.0-50.0) | 58.0% | 10.0 | 3 (wall collision x2, toppled) "
+                        "| unpickable | 2.00 / 3.0 |")
+
+
+def test_intervals_do_not_depend_on_the_order_records_arrive_in():
+    values = [0.41, 0.47, 0.39, 0.52, 0.44, 0.5, 0.36]
+    assert bootstrap_mean_interval(values) == bootstrap_mean_interval(values[::-1])

@@ -13,7 +13,7 @@ from cell.cli import print_json
 from cell.commands.episode_args import add_episode_arguments, episode_config, load_cell_config, positive_episodes
 from cell.records import check_out_dir
 from cell.sweep import BACKENDS, grid_jobs, run_jobs
-from cell.sweep_report import sweep_rows, write_csv, write_plot
+from cell.sweep_report import sweep_rows, write_csv, write_markdown, write_plot
 from policy.errors import InputError
 
 HELP = "sweep buffer sizes and noise profiles over many seeded episodes (local pool or Ray)"
@@ -71,13 +71,14 @@ def run(args: argparse.Namespace) -> int:
     rows = sweep_rows(records)
     write_csv(rows, Path(out) / "sweep.csv")
     write_plot(rows, Path(out) / "sweep.png")
+    write_markdown(rows, records, Path(out) / "sweep.md")
     text = sys.stderr if args.json else sys.stdout
     for row in rows:
         uti = row["utilization_success_mean"]
         print(f"noise {row['noise']:8s} buffer {row['buffer_cm']:5.2f} cm: {row['episodes']} episodes, "
               f"success {100 * row['success_rate']:5.1f}%, utilization of successful "
               f"{'-' if math.isnan(uti) else f'{100 * uti:.1f}%'}", file=text)
-    print(f"wrote {out}/episodes.jsonl, sweep.csv, sweep.png", file=text)
+    print(f"wrote {out}/episodes.jsonl, sweep.csv, sweep.png, sweep.md", file=text)
     if args.json:
         finite = [{k: None if isinstance(v, float) and math.isnan(v) else v for k, v in r.items()} for r in rows]
         print_json({"out": str(out), "episodes": len(records), "crashed": sum(1 for r in records if r.get("error")),
