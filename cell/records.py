@@ -9,7 +9,6 @@ appending, so every line a reader sees is whole and earlier lines are never touc
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import json
 import math
@@ -17,7 +16,7 @@ import os
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Iterator, Sequence
+from typing import Any, Iterable, Sequence
 
 from policy.errors import InputError
 
@@ -217,20 +216,6 @@ def format_summary(summary: dict[str, Any]) -> str:
     ])
 
 
-@contextlib.contextmanager
-def atomic_output(path: str | Path) -> Iterator[Path]:
-    """Yield a temporary path beside `path`; rename it over `path` only if the block succeeds.
-
-    Readers see either the old file or the complete new one, never a partial file.
-    The temporary name keeps the suffix, so tools that infer formats from it still work.
-    """
-    path = Path(path)
-    tmp = path.with_name(f".{path.stem}.partial-{os.getpid()}{path.suffix}")
-    try:
-        yield tmp
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 def check_out_dir(path: str | Path) -> Path:

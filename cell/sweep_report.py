@@ -16,7 +16,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from cell.records import FAILURE_KINDS, atomic_output
+from cell.records import FAILURE_KINDS
+from policy.files import atomic_output
 
 Z95 = 1.959964
 BOOTSTRAP_SAMPLES = 2000

@@ -17,8 +17,8 @@ from typing import Any, Sequence
 import cv2
 import numpy as np
 
-from cell.records import atomic_output
 from policy.errors import InputError
+from policy.files import atomic_output
 
 INSET_FRACTION = 0.3  # inset width as a fraction of the frame width
 FONT = cv2.FONT_HERSHEY_SIMPLEX

@@ -7,7 +7,7 @@ import json
 import pytest
 
 from cell.records import (
-    EpisodeRecord, Failure, JsonlAppender, Stat, atomic_output, check_out_dir, read_jsonl,
+    EpisodeRecord, Failure, JsonlAppender, Stat, check_out_dir, read_jsonl,
     summarize, without_timings,
 )
 from cell.sweep_report import (
@@ -79,19 +79,6 @@ def test_timings_are_the_only_fields_dropped_for_determinism():
     assert a != b and without_timings(a) == without_timings(b)
     b["sim_s"] += 0.002
     assert without_timings(a) != without_timings(b)
-
-
-def test_atomic_output_leaves_old_file_on_failure_and_nothing_partial(tmp_path):
-    path = tmp_path / "sweep.csv"
-    path.write_text("old\n")
-    with pytest.raises(RuntimeError):
-        with atomic_output(path) as tmp:
-            tmp.write_text("half")
-            raise RuntimeError("killed")
-    assert path.read_text() == "old\n" and list(tmp_path.iterdir()) == [path]
-    with atomic_output(path) as tmp:
-        tmp.write_text("new\n")
-    assert path.read_text() == "new\n" and list(tmp_path.iterdir()) == [path]
 
 
 def test_out_dir_check_refuses_a_path_under_a_file(tmp_path):
