@@ -14,8 +14,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import mujoco
@@ -31,6 +29,7 @@ from perception.measure import measure_box, wrap_half_turn
 from perception.noise import PROFILES, SensorNoise
 from perception.picking import choose_pick
 from perception.temporal import expose
+from policy.files import atomic_write_text
 
 TAU = 0.002  # overlaps thinner than this are ambiguous in the truth (see tests)
 CAMERAS = CamerasConfig()  # the cell's exposure rule
@@ -197,11 +196,7 @@ def main(argv=None) -> int:
         "measure": summarize(me, ["length_mm", "width_mm", "height_mm", "offset_mm", "yaw_deg"]),
         "pick": summarize(pk, ["height_mm", "highest_gap_mm"]),
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=args.out.parent, suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        json.dump(report, f, indent=1)
-    os.replace(tmp, args.out)
+    atomic_write_text(args.out, json.dumps(report, indent=1))
     print(markdown(report))
     return 0
 
