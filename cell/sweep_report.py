@@ -203,4 +203,4 @@ def markdown_table(rows: Sequence[dict[str, Any]], records: Sequence[dict[str, A
 
 def write_markdown(rows: Sequence[dict[str, Any]], records: Sequence[dict[str, Any]], path: str | Path) -> None:
     with atomic_output(path) as tmp:
-        Path(tmp).write_text(markdown_table(rows, records))
+        tmp.write_text(markdown_table(rows, records))

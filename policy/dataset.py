@@ -136,6 +136,8 @@ def sample_rs_dataset(
     n = positive_scale(instances, "number of instances")
     length = positive_scale(length, "sequence length")
     k = positive_scale(item_scale, "item scale")
+    if int(seed) != seed or seed < 0:
+        raise InputError(f"seed must be a non-negative integer, got {seed}")
     bin_size = tuple(int(v) for v in bin_size)
     types = rs_item_types(k)
     check_items_fit(bin_size, types)
@@ -154,7 +156,7 @@ def save_dataset(path: str | Path, dataset: Dataset, seed: int) -> None:
     if max(dataset.bin_size) > np.iinfo(np.int16).max:
         raise InputError(f"bin size {dataset.bin_size} does not fit the format's int16")
 
-    def write(tmp: str) -> None:
+    def write(tmp: Path) -> None:
         with open(tmp, "wb") as f:  # a file object: np.savez would append ".npz" to a name
             np.savez_compressed(
                 f,

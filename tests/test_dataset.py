@@ -100,6 +100,7 @@ def test_save_keeps_the_old_file_when_writing_fails(tmp_path, monkeypatch):
         (["--instances", "-3"], "number of instances must be a positive integer"),
         (["--item-scale", "3"], "does not fit in the 10x10x10 bin"),
         (["--bin-size", "40000", "10", "10"], "does not fit the format's int16"),
+        (["--seed", "-1"], "seed must be a non-negative integer"),
     ],
 )
 def test_bad_dataset_requests_are_one_line_errors(tmp_path, capsys, args, message):
