@@ -32,6 +32,17 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def seed_arg(text: str) -> int:
+    """argparse type for seeds: numpy and torch take only non-negative integers."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"invalid int value: {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"a seed must be a non-negative integer, got {value}")
+    return value
+
+
 def print_json(obj: Any) -> None:
     """The `--json` contract: the last line printed is one JSON object."""
     sys.stdout.write(json.dumps(obj, sort_keys=True) + "\n")

@@ -116,3 +116,33 @@ def test_bad_bin_and_item_scale_combinations(capsys, args, message):
     except SystemExit as exc:  # argparse's own rejections (already one line, exit 2)
         rc = exc.code
     assert message in rejection_line(rc, capsys.readouterr().err, args)
+
+
+@pytest.mark.parametrize("command", [
+    ["dataset", "--out", "unused.npz"],
+    ["run", "--out", "unused"],
+    ["sweep", "--out", "unused"],
+    ["video", "--out", "unused.mp4"],
+    ["train", "--out", "unused"],
+    ["bench", "episode"],
+])
+def test_a_negative_seed_is_refused_before_anything_runs(tmp_path, monkeypatch, capsys, command):
+    """numpy and torch refuse negative seeds deep inside; every command says so up front."""
+    from cell.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    try:
+        rc = main([*command, "--seed", "-1"])
+    except SystemExit as exc:
+        rc = exc.code
+    assert "a seed must be a non-negative integer" in rejection_line(rc, capsys.readouterr().err, command)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_negative_seed_in_a_training_config_is_one_line(tmp_path, capsys):
+    from cell.cli import main
+
+    (tmp_path / "neg.toml").write_text("seed = -1\n")
+    rc = main(["train", "--config", str(tmp_path / "neg.toml"), "--out", str(tmp_path / "run"), "--total-steps", "640"])
+    assert "seed must be a non-negative integer" in rejection_line(rc, capsys.readouterr().err)
+    assert not (tmp_path / "run").exists()

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import importlib
 
+from cell.cli import seed_arg
 from policy.errors import InputError
 
 HELP = "benchmark a subject (env, train, cell, episode, perception, video)"
@@ -35,7 +36,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     episode.add_argument("--config", metavar="FILE.toml", help="cell configuration (every parameter)")
     episode.add_argument("--policy", help="packing policy (default: the config's, gopt)")
     episode.add_argument("--noise", help="sensing noise profile (default: the config's, nominal)")
-    episode.add_argument("--seed", type=int, help="seed of the first episode (default 0)")
+    episode.add_argument("--seed", type=seed_arg, help="seed of the first episode (default 0)")
     episode.add_argument("--max-items", type=int, metavar="K", help="stop after K items (default: no cap)")
     parser.add_argument("--json", action="store_true", help="print the result as one JSON line")
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 
+from cell.cli import seed_arg
 from policy.dataset import sample_rs_dataset, save_dataset
 from policy.errors import InputError
 
@@ -23,7 +24,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--item-scale", type=int, default=1, help="item types {1..5}^3 times K (default 1)")
     parser.add_argument("--instances", type=int, default=1000, help="number of sequences (default 1000)")
     parser.add_argument("--length", type=int, default=150, help="items per sequence (default 150)")
-    parser.add_argument("--seed", type=int, default=7, help="numpy default_rng seed (default 7, the shipped file's)")
+    parser.add_argument("--seed", type=seed_arg, default=7, help="numpy default_rng seed (default 7, the shipped file's)")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -12,6 +12,7 @@ import dataclasses
 from pathlib import Path
 from typing import Any
 
+from cell.cli import seed_arg
 from cell.config import CellConfig
 from cell.episode_config import EpisodeConfig
 from cell.records import check_out_dir
@@ -22,7 +23,7 @@ from policy.errors import InputError
 def add_episode_arguments(parser: argparse.ArgumentParser, grid: bool = False) -> None:
     """Flags for one episode's settings; `grid` (sweep) takes lists of buffers and noises."""
     parser.add_argument("--config", metavar="FILE.toml", help="cell configuration (every parameter)")
-    parser.add_argument("--seed", type=int, help="seed of the first episode (default 0)")
+    parser.add_argument("--seed", type=seed_arg, help="seed of the first episode (default 0)")
     parser.add_argument("--policy", help="packing policy: gopt (default) or a heuristic name")
     parser.add_argument("--checkpoint", metavar="FILE", help="policy weights (default: the shipped ones)")
     parser.add_argument("--max-items", type=int, metavar="K", help="stop after K items (default: no cap)")

@@ -14,6 +14,7 @@ import tomllib
 from dataclasses import replace
 from pathlib import Path
 
+from cell.cli import seed_arg
 from policy.errors import InputError
 
 HELP = "train the GOPT policy with PPO (resumable)"
@@ -32,7 +33,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--total-steps", type=int, help="env steps to train for (also the lr-decay horizon)")
     parser.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"),
                         help="auto (default): CUDA when there is one, else the CPU; a run resumes on either")
-    parser.add_argument("--seed", type=int)
+    parser.add_argument("--seed", type=seed_arg)
     parser.add_argument("--threads", type=int, help="torch CPU threads (e.g. 1 to leave a core free)")
     parser.add_argument("--eval-every", type=int, default=200_000, help="env steps between evaluations (0: none)")
     parser.add_argument("--eval-instances", type=int, default=100, help="first N sequences of the test file")
@@ -99,6 +100,8 @@ def build_config(args: argparse.Namespace):
         config = TrainConfig.from_dict(merged)
     except (TypeError, ValueError) as exc:
         raise InputError(f"invalid training config: {exc}") from None
+    if config.seed < 0:
+        raise InputError(f"seed must be a non-negative integer, got {config.seed}")
     p = config.ppo
     if min(p.num_envs, p.num_steps, p.minibatch_size, p.update_epochs, p.total_steps) <= 0:
         raise InputError("num_envs, num_steps, minibatch_size, update_epochs and total_steps must be positive")
