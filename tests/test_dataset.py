@@ -107,5 +107,9 @@ def test_bad_dataset_requests_are_one_line_errors(tmp_path, capsys, args, messag
     from cell.cli import main
 
     out = tmp_path / "d.npz"
-    assert message in rejection_line(main(["dataset", "--out", str(out), *args]), capsys.readouterr().err, args)
+    try:
+        rc = main(["dataset", "--out", str(out), *args])
+    except SystemExit as exc:  # argparse's own rejections (the seed's type)
+        rc = exc.code
+    assert message in rejection_line(rc, capsys.readouterr().err, args)
     assert not out.exists()
