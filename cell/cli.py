@@ -8,7 +8,7 @@ import json
 import sys
 from typing import Any, Sequence
 
-from policy.errors import InputError
+from policy.errors import InputError, check_seed
 
 SUBCOMMANDS = ("eval", "train", "bench", "run", "sweep", "video", "dataset")
 
@@ -38,9 +38,10 @@ def seed_arg(text: str) -> int:
         value = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"invalid int value: {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"a seed must be a non-negative integer, got {value}")
-    return value
+    try:
+        return check_seed(value)
+    except InputError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def print_json(obj: Any) -> None:

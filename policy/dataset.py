@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from policy.errors import InputError
+from policy.errors import InputError, check_seed
 from policy.files import atomic_write
 
 DEFAULT_DATASET = Path(__file__).parent / "data" / "rs10_test.npz"
@@ -136,8 +136,7 @@ def sample_rs_dataset(
     n = positive_scale(instances, "number of instances")
     length = positive_scale(length, "sequence length")
     k = positive_scale(item_scale, "item scale")
-    if int(seed) != seed or seed < 0:
-        raise InputError(f"seed must be a non-negative integer, got {seed}")
+    seed = check_seed(seed)
     bin_size = tuple(int(v) for v in bin_size)
     types = rs_item_types(k)
     check_items_fit(bin_size, types)
@@ -167,4 +166,4 @@ def save_dataset(path: str | Path, dataset: Dataset, seed: int) -> None:
                 description=np.str_(dataset.description),
             )
 
-    atomic_write(Path(path), write)
+    atomic_write(path, write)

@@ -24,7 +24,7 @@ import numpy as np
 import torch
 
 from policy.env import BatchedPackingEnv
-from policy.errors import InputError
+from policy.errors import InputError, check_seed
 from policy.network import GOPTNetwork, NetworkConfig, masked_entropy, masked_log_softmax
 from policy.observation import N_EMS, reindex_action
 
@@ -112,7 +112,7 @@ class TrainConfig:
             ppo=PPOConfig(**_known(PPOConfig, d.get("ppo", {}))),
             env=EnvConfig(**_known(EnvConfig, env)),
             network=NetworkConfig(**_known(NetworkConfig, d.get("network", {}))),
-            seed=int(d.get("seed", 0)),
+            seed=check_seed(d.get("seed", 0)),
         )
 
 

@@ -100,8 +100,6 @@ def build_config(args: argparse.Namespace):
         config = TrainConfig.from_dict(merged)
     except (TypeError, ValueError) as exc:
         raise InputError(f"invalid training config: {exc}") from None
-    if config.seed < 0:
-        raise InputError(f"seed must be a non-negative integer, got {config.seed}")
     p = config.ppo
     if min(p.num_envs, p.num_steps, p.minibatch_size, p.update_epochs, p.total_steps) <= 0:
         raise InputError("num_envs, num_steps, minibatch_size, update_epochs and total_steps must be positive")
