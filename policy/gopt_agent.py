@@ -5,10 +5,18 @@ normalization the checkpoint was trained with, so any bin works. The batch holds
 one state padded only to its own EMS count, and the forward pass runs on one thread:
 for a batch of one, a second thread only adds synchronization (measured on the shared
 2-core machine: 2.1 ms CPU on one thread, 19 ms median wall with two under load).
+
+A batch of one is bound by dispatch, not arithmetic: about 250 small operators, each
+paying Python's module call and the eager dispatcher. So the policy runs a TorchScript
+trace of the network, frozen with its weights: the same ATen kernels on the same
+inputs, so the same bits (a test holds every output to the eager network's), in about
+half the time (`gopt-cell eval --instances 100` on the AMD EPYC, both cores busy with
+training: 9.9-11.2 -> 5.1-5.3 ms per Bin-10 decision).
 """
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -30,6 +38,7 @@ class GOPTPolicy:
             raise InputError(f"checkpoint normalization {normalization!r} is not one of {NORMALIZATIONS}")
         self.net = net.eval()
         self.normalization = normalization
+        self.inference = frozen_trace(self.net)
 
     def logits(self, obs: Observation) -> torch.Tensor:
         """(2, n) masked logits over the observation's n valid EMSs."""
@@ -43,7 +52,7 @@ class GOPTPolicy:
         torch.set_num_threads(1)
         try:
             with torch.inference_mode():
-                logits, _ = self.net(ems, ems_mask, item, action_mask)
+                logits, _ = self.inference(ems, ems_mask, item, action_mask)
         finally:
             torch.set_num_threads(threads)
         return logits[0]
@@ -52,6 +61,19 @@ class GOPTPolicy:
         logits = self.logits(obs)
         local = int(logits.flatten().argmax())
         return reindex_action(local, logits.shape[1], obs.action_mask.shape[1])
+
+
+def frozen_trace(net: GOPTNetwork) -> torch.jit.ScriptModule:
+    """`net` traced on an example state and frozen: a module with the same outputs for
+    any EMS count (nothing in the forward pass branches on shapes or values)."""
+    n = 4  # fixed values: tracing must not draw from torch's global generator
+    example = (torch.full((1, n, 6), 0.5), torch.ones(1, n, dtype=torch.bool), torch.full((1, 2, 3), 0.5),
+               torch.ones(1, 2, n, dtype=torch.bool))
+    # TorchScript is deprecated in favour of torch.compile, which here took 120 s to
+    # compile, ran slower (6.0 ms) and changed the logits' bits; torch is pinned (2.13).
+    with torch.no_grad(), warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        return torch.jit.freeze(torch.jit.trace(net.eval(), example))
 
 
 def load_policy(checkpoint: str | Path | None = None) -> GOPTPolicy:

@@ -69,7 +69,7 @@ class Attention(nn.Module):
         b, n_q, d = x.shape
         h = self.n_heads
         q = self.q(x).view(b, n_q, h, d // h).transpose(1, 2)
-        k, v = self.kv(context).view(b, -1, 2, h, d // h).permute(2, 0, 3, 1, 4)
+        k, v = self.kv(context).view(b, -1, 2, h, d // h).permute(2, 0, 3, 1, 4).unbind(0)
         mask = None if key_mask is None else key_mask[:, None, None, :]
         with torch.autocast(x.device.type, enabled=False):
             y = F.scaled_dot_product_attention(q.float(), k.float(), v.float(), attn_mask=mask)

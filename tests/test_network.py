@@ -3,7 +3,8 @@
 import pytest
 import torch
 
-from policy.network import GOPTNetwork, NetworkConfig, count_parameters, masked_entropy, masked_log_softmax
+from policy.gopt_agent import frozen_trace
+from policy.network import TRANSFORMERS, GOPTNetwork, NetworkConfig, count_parameters, masked_entropy, masked_log_softmax
 
 
 def synthetic_batch(b: int = 6, n: int = 12, seed: int = 0):
@@ -154,3 +155,21 @@ def test_orthogonal_init_of_encoders_and_heads():
         assert torch.all(layer.bias == 0)
     with pytest.raises(ValueError):
         GOPTNetwork(NetworkConfig(init="xavier"))
+
+
+@pytest.mark.parametrize("transformer", TRANSFORMERS)
+def test_frozen_trace_gives_the_eager_networks_bits(transformer):
+    """The policy's traced network: every output bit-identical to the eager one, for EMS
+    counts below and far above the trace's example, padded batches and empty states."""
+    torch.manual_seed(1)
+    eager = GOPTNetwork(NetworkConfig(transformer=transformer)).eval()
+    traced = frozen_trace(eager)
+    cases = [synthetic_batch(b=1, n=n, seed=n) for n in (1, 3, 4, 17, 150)] + [synthetic_batch(b=5, n=40)]
+    no_ems = synthetic_batch(b=2, n=6, seed=9)
+    no_ems[1][1] = False
+    no_ems[3][1] = False
+    cases.append(no_ems)
+    with torch.inference_mode():
+        for x in cases:
+            for got, want in zip(traced(*x), eager(*x)):
+                assert torch.equal(got, want)
