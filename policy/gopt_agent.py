@@ -71,9 +71,11 @@ def frozen_trace(net: GOPTNetwork) -> torch.jit.ScriptModule:
                torch.ones(1, 2, n, dtype=torch.bool))
     # TorchScript is deprecated in favour of torch.compile, which here took 120 s to
     # compile, ran slower (6.0 ms) and changed the logits' bits; torch is pinned (2.13).
+    # No check_trace: its second trace and comparison took 2.5 of 4 s, and
+    # tests/test_network.py holds the trace to the eager network instead.
     with torch.no_grad(), warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)
-        return torch.jit.freeze(torch.jit.trace(net.eval(), example))
+        return torch.jit.freeze(torch.jit.trace(net.eval(), example, check_trace=False))
 
 
 def load_policy(checkpoint: str | Path | None = None) -> GOPTPolicy:
