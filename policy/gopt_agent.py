@@ -16,6 +16,7 @@ training: 9.9-11.2 -> 5.1-5.3 ms per Bin-10 decision).
 
 from __future__ import annotations
 
+import functools
 import warnings
 from pathlib import Path
 
@@ -79,6 +80,24 @@ def frozen_trace(net: GOPTNetwork) -> torch.jit.ScriptModule:
 
 
 def load_policy(checkpoint: str | Path | None = None) -> GOPTPolicy:
-    """The policy in `checkpoint` (default: the shipped Bin-10 checkpoint)."""
-    net, meta = load_policy_checkpoint(DEFAULT_CHECKPOINT if checkpoint is None else checkpoint)
+    """The policy in `checkpoint` (default: the shipped Bin-10 checkpoint).
+
+    Loaded once per process for each version of the files: the cell builds a policy per
+    episode, and loading and tracing take 1-2 s, against about 0.1 s of decisions in an
+    episode. The policy keeps no state between decisions, so episodes can share it."""
+    path = Path(DEFAULT_CHECKPOINT if checkpoint is None else checkpoint)
+    return _load_version(path, path.resolve(), _file_version(path), _file_version(path.with_suffix(".json")))
+
+
+def _file_version(path: Path) -> tuple[int, int, int] | None:
+    try:
+        st = path.stat()
+    except OSError:
+        return None  # the loader says what is missing
+    return st.st_ino, st.st_mtime_ns, st.st_size  # a rewrite (atomic: a new inode) is a new version
+
+
+@functools.lru_cache(maxsize=4)
+def _load_version(path: Path, *version) -> GOPTPolicy:
+    net, meta = load_policy_checkpoint(path)
     return GOPTPolicy(net, (meta.get("env") or {}).get("normalization", "per_axis"))

@@ -132,6 +132,17 @@ def test_adapter_picks_the_argmax_feasible_action(policy_file):
     assert action == (local // n) * n_total + local % n
 
 
+def test_policy_is_loaded_once_per_version_of_its_files(policy_file):
+    net, path = policy_file
+    first = load_policy(path)
+    assert load_policy(path) is first  # the cell's next episode reuses it
+    torch.manual_seed(1)
+    other = GOPTNetwork()
+    save_policy(path, other, {"env_steps": 456, "env": {"normalization": "per_axis"}})
+    again = load_policy(path)
+    assert again is not first and weights_equal(other, again.net)
+
+
 def test_adapter_rejects_unknown_normalization():
     with pytest.raises(InputError):
         GOPTPolicy(GOPTNetwork(), "log")
