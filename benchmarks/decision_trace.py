@@ -42,6 +42,7 @@ def main() -> None:
             if not args.json:
                 print(f"{repeat}  {name:7s} Uti {result.uti:.6f}  Num {result.num:.3f}  "
                       f"decision {result.decision_ms:.3f} ms", flush=True)
+    policy.inference = forwards["traced"]  # the policy is shared within the process (load_policy)
     if args.json:
         print(json.dumps(rows))
 
