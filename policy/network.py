@@ -39,6 +39,9 @@ class NetworkConfig:
     # the reference's orthogonal weights (LeakyReLU gain) and zero biases for the
     # encoders and the actor and critic heads.
     init: Init = "torch"
+    # Hidden width of the transformer's (and GOPT-MLP's) MLPs in units of embed_dim: 1 is
+    # the paper's {128, 128} (the shipped checkpoint), 2 the reference implementation's 256.
+    ffn_expansion: int = 1
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -79,11 +82,11 @@ class Attention(nn.Module):
 class AttentionLayer(nn.Module):
     """Attention then MLP, each followed by residual + LayerNorm (post-norm, as the paper)."""
 
-    def __init__(self, dim: int, n_heads: int):
+    def __init__(self, dim: int, n_heads: int, hidden: int):
         super().__init__()
         self.attention = Attention(dim, n_heads)
         self.norm1 = nn.LayerNorm(dim)
-        self.mlp = mlp(dim, dim, dim)
+        self.mlp = mlp(dim, hidden, dim)
         self.norm2 = nn.LayerNorm(dim)
 
     def forward(self, x: torch.Tensor, context: torch.Tensor, key_mask: torch.Tensor | None) -> torch.Tensor:
@@ -95,12 +98,12 @@ class PackingBlock(nn.Module):
     """EMS and item self-attention, then bi-directional cross-attention (both directions
     read the self-attended features)."""
 
-    def __init__(self, dim: int, n_heads: int):
+    def __init__(self, dim: int, n_heads: int, hidden: int):
         super().__init__()
-        self.ems_self = AttentionLayer(dim, n_heads)
-        self.item_self = AttentionLayer(dim, n_heads)
-        self.ems_on_item = AttentionLayer(dim, n_heads)
-        self.item_on_ems = AttentionLayer(dim, n_heads)
+        self.ems_self = AttentionLayer(dim, n_heads, hidden)
+        self.item_self = AttentionLayer(dim, n_heads, hidden)
+        self.ems_on_item = AttentionLayer(dim, n_heads, hidden)
+        self.item_on_ems = AttentionLayer(dim, n_heads, hidden)
 
     def forward(self, ems: torch.Tensor, item: torch.Tensor, ems_keys: torch.Tensor):
         ems = self.ems_self(ems, ems, ems_keys)
@@ -111,9 +114,9 @@ class PackingBlock(nn.Module):
 class MLPLayer(nn.Module):
     """GOPT-MLP ablation: the same residual + LayerNorm MLP, no interaction between tokens."""
 
-    def __init__(self, dim: int):
+    def __init__(self, dim: int, hidden: int):
         super().__init__()
-        self.mlp = mlp(dim, dim, dim)
+        self.mlp = mlp(dim, hidden, dim)
         self.norm = nn.LayerNorm(dim)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -121,10 +124,10 @@ class MLPLayer(nn.Module):
 
 
 class MLPBlock(nn.Module):
-    def __init__(self, dim: int):
+    def __init__(self, dim: int, hidden: int):
         super().__init__()
-        self.ems = nn.Sequential(MLPLayer(dim), MLPLayer(dim))
-        self.item = nn.Sequential(MLPLayer(dim), MLPLayer(dim))
+        self.ems = nn.Sequential(MLPLayer(dim, hidden), MLPLayer(dim, hidden))
+        self.item = nn.Sequential(MLPLayer(dim, hidden), MLPLayer(dim, hidden))
 
     def forward(self, ems: torch.Tensor, item: torch.Tensor, ems_keys: torch.Tensor):
         return self.ems(ems), self.item(item)
@@ -140,14 +143,17 @@ class GOPTNetwork(nn.Module):
             raise ValueError(f"transformer must be one of {TRANSFORMERS}, got {config.transformer!r}")
         if config.init not in INITS:
             raise ValueError(f"init must be one of {INITS}, got {config.init!r}")
+        if not isinstance(config.ffn_expansion, int) or config.ffn_expansion < 1:
+            raise ValueError(f"ffn_expansion must be a whole number >= 1, got {config.ffn_expansion!r}")
         self.config = config
         d = config.embed_dim
+        hidden = config.ffn_expansion * d
         self.ems_encoder = mlp(6, d, d)
         self.item_encoder = mlp(3, d, d)
         if config.transformer == "pt":
-            blocks = [PackingBlock(d, config.n_heads) for _ in range(config.n_blocks)]
+            blocks = [PackingBlock(d, config.n_heads, hidden) for _ in range(config.n_blocks)]
         elif config.transformer == "mlp":
-            blocks = [MLPBlock(d) for _ in range(config.n_blocks)]
+            blocks = [MLPBlock(d, hidden) for _ in range(config.n_blocks)]
         else:
             blocks = []
         self.blocks = nn.ModuleList(blocks)
@@ -189,6 +195,26 @@ class GOPTNetwork(nn.Module):
         pooled_item = self.critic_item(i).mean(1)
         value = self.critic_head(torch.cat([pooled_item, pooled_ems], dim=-1)).squeeze(-1)
         return logits, value
+
+
+def widen_into(net: GOPTNetwork, narrower: dict[str, torch.Tensor]) -> None:
+    """Load the weights of a network with narrower transformer MLPs (a smaller
+    `ffn_expansion`, otherwise the same shape) so that `net` computes the same function:
+    the old hidden units keep their weights, the new ones keep `net`'s fresh input weights
+    and get zero output weights. The outputs are unchanged, and the new units learn from
+    the first update (their activations reach the output weights' gradient)."""
+    with torch.no_grad():
+        for name, target in net.state_dict().items():
+            source = narrower[name]
+            if source.shape == target.shape:
+                target.copy_(source)
+            elif name.endswith("mlp.0.weight") or name.endswith("mlp.0.bias"):  # rows: hidden units
+                target[: source.shape[0]] = source
+            elif name.endswith("mlp.2.weight"):  # columns: hidden units
+                target[:, : source.shape[1]] = source
+                target[:, source.shape[1]:] = 0.0
+            else:
+                raise ValueError(f"{name}: cannot widen {tuple(source.shape)} to {tuple(target.shape)}")
 
 
 def masked_log_softmax(logits: torch.Tensor) -> torch.Tensor:

@@ -30,6 +30,7 @@ from policy.checkpoint import (
 from policy.dataset import DEFAULT_DATASET, Dataset, load_dataset
 from policy.errors import InputError
 from policy.files import atomic_write, atomic_write_text
+from policy.network import widen_into
 from policy.ppo import PPOTrainer, TrainConfig, greedy_evaluate
 
 STATE_FILE = "state.safetensors"
@@ -65,11 +66,16 @@ def eval_dataset_for(path: Path, bin_size: tuple[int, int, int], instances: int)
 
 def start_from_checkpoint(trainer: PPOTrainer, path: Path) -> dict:
     """Load a policy checkpoint's weights into a fresh trainer (fine-tuning: Adam, lr
-    schedule and step count start anew); returns its provenance for the records."""
+    schedule and step count start anew); returns its provenance for the records. A
+    checkpoint with narrower transformer MLPs is widened into the run's (`widen_into`)."""
     net, meta = load_policy_checkpoint(path)
-    if net.config != trainer.net.config:
-        raise InputError(f"--init-from {path}: network {net.config} does not match this run's {trainer.net.config}")
-    trainer.net.load_state_dict(net.state_dict())
+    mine = trainer.net.config
+    if net.config == mine:
+        trainer.net.load_state_dict(net.state_dict())
+    elif replace(net.config, ffn_expansion=mine.ffn_expansion) == mine and net.config.ffn_expansion < mine.ffn_expansion:
+        widen_into(trainer.net, net.state_dict())
+    else:
+        raise InputError(f"--init-from {path}: network {net.config} does not match this run's {mine}")
     return {"path": str(path), "env_steps": meta.get("env_steps"), "eval": meta.get("eval")}
 
 

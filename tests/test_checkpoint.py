@@ -16,6 +16,7 @@ from policy.network import GOPTNetwork, NetworkConfig
 from policy.observation import build_observation
 from policy.ppo import PPOTrainer, batch_to_device
 from policy.training import RunOptions, TrainingRun
+from test_network import synthetic_batch
 from test_ppo import one_thread, tiny_config  # noqa: F401 (one_thread: autouse fixture)
 from cli_helpers import rejection_line
 
@@ -249,6 +250,32 @@ def test_train_init_from_starts_with_the_checkpoint_weights(tmp_path, capsys):
     rc = main(["train", "--config", str(config), "--out", str(tmp_path / "other"), "--total-steps", "32",
                "--no-progress", "--init-from", str(tmp_path / "wide.safetensors")])
     rejection_line(rc, capsys.readouterr().err, "init-from shape")
+
+
+def test_train_init_from_widens_a_narrower_checkpoint(tmp_path, capsys):
+    """--init-from a checkpoint with narrower transformer MLPs: the run starts from the
+    same function (lr 0 keeps it); the other way round exits 2."""
+    wide_toml = tmp_path / "wide.toml"
+    wide_toml.write_text(TINY_TOML + "ffn_expansion = 2\n")
+    torch.manual_seed(9)
+    start = GOPTNetwork(NetworkConfig(embed_dim=32, n_blocks=1)).eval()
+    save_policy(tmp_path / "start.safetensors", start, {"env_steps": 777})
+    out = tmp_path / "run"
+    assert main(["train", "--config", str(wide_toml), "--out", str(out), "--eval-every", "0", "--checkpoint-every", "32",
+                 "--learning-rate", "0", "--no-progress", "--total-steps", "32",
+                 "--init-from", str(tmp_path / "start.safetensors")]) == 0
+    trained, meta = load_policy_checkpoint(out / "latest.safetensors")
+    assert trained.config.ffn_expansion == 2 and meta["init_from"]["env_steps"] == 777
+    x = synthetic_batch(b=3, n=7)
+    with torch.inference_mode():
+        for got, want in zip(trained(*x), start(*x)):
+            torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-6)
+    narrow_toml = tmp_path / "narrow.toml"
+    narrow_toml.write_text(TINY_TOML)
+    capsys.readouterr()
+    rc = main(["train", "--config", str(narrow_toml), "--out", str(tmp_path / "other"), "--total-steps", "32",
+               "--no-progress", "--init-from", str(out / "latest.safetensors")])
+    rejection_line(rc, capsys.readouterr().err, "init-from, wider")
 
 
 def test_train_cli_rejects_bad_config(tmp_path, capsys):

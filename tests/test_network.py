@@ -4,7 +4,15 @@ import pytest
 import torch
 
 from policy.gopt_agent import frozen_trace
-from policy.network import TRANSFORMERS, GOPTNetwork, NetworkConfig, count_parameters, masked_entropy, masked_log_softmax
+from policy.network import (
+    TRANSFORMERS,
+    GOPTNetwork,
+    NetworkConfig,
+    count_parameters,
+    masked_entropy,
+    masked_log_softmax,
+    widen_into,
+)
 
 
 def synthetic_batch(b: int = 6, n: int = 12, seed: int = 0):
@@ -173,3 +181,29 @@ def test_frozen_trace_gives_the_eager_networks_bits(transformer):
         for x in cases:
             for got, want in zip(traced(*x), eager(*x)):
                 assert torch.equal(got, want)
+
+
+@pytest.mark.parametrize("transformer", ["pt", "mlp"])
+def test_widening_the_mlps_keeps_the_function_and_the_new_units_learn(transformer):
+    torch.manual_seed(2)
+    narrow = GOPTNetwork(NetworkConfig(transformer=transformer)).eval()
+    wide = GOPTNetwork(NetworkConfig(transformer=transformer, ffn_expansion=2)).eval()
+    assert count_parameters(wide) > count_parameters(narrow)
+    widen_into(wide, narrow.state_dict())
+    ems, ems_mask, item, action_mask = x = synthetic_batch(seed=3)
+    logits, value = wide(*x)
+    want_logits, want_value = narrow(*x)
+    torch.testing.assert_close(logits, want_logits, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(value, want_value, rtol=1e-5, atol=1e-6)
+    name = next(k for k in wide.state_dict() if k.endswith("mlp.2.weight"))
+    output_weights = dict(wide.named_parameters())[name]
+    assert output_weights.shape[1] == 256 and torch.all(output_weights[:, 128:] == 0.0)
+    (logits[action_mask].sum() + value.sum()).backward()
+    assert output_weights.grad[:, 128:].abs().sum() > 0  # the new units get a gradient
+
+
+def test_widening_refuses_other_shapes():
+    with pytest.raises(ValueError, match="cannot widen"):
+        widen_into(GOPTNetwork(NetworkConfig(embed_dim=64)), GOPTNetwork().state_dict())
+    with pytest.raises(ValueError, match="ffn_expansion"):
+        GOPTNetwork(NetworkConfig(ffn_expansion=0))
