@@ -43,6 +43,20 @@ class NetworkConfig:
     # the paper's {128, 128} (the shipped checkpoint), 2 the reference implementation's 256.
     ffn_expansion: int = 1
 
+    def __post_init__(self):
+        """ValueError for a shape no network can take (a config file's typo fails here,
+        before anything is built or written)."""
+        if self.transformer not in TRANSFORMERS:
+            raise ValueError(f"transformer must be one of {TRANSFORMERS}, got {self.transformer!r}")
+        if self.init not in INITS:
+            raise ValueError(f"init must be one of {INITS}, got {self.init!r}")
+        for name in ("embed_dim", "n_blocks", "n_heads", "ffn_expansion"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < (0 if name == "n_blocks" else 1):
+                raise ValueError(f"{name} must be a whole number >= {0 if name == 'n_blocks' else 1}, got {value!r}")
+        if self.embed_dim % self.n_heads:
+            raise ValueError(f"embed_dim {self.embed_dim} is not a multiple of n_heads {self.n_heads}")
+
     def to_dict(self) -> dict:
         return asdict(self)
 
@@ -139,12 +153,6 @@ class GOPTNetwork(nn.Module):
 
     def __init__(self, config: NetworkConfig = NetworkConfig()):
         super().__init__()
-        if config.transformer not in TRANSFORMERS:
-            raise ValueError(f"transformer must be one of {TRANSFORMERS}, got {config.transformer!r}")
-        if config.init not in INITS:
-            raise ValueError(f"init must be one of {INITS}, got {config.init!r}")
-        if not isinstance(config.ffn_expansion, int) or config.ffn_expansion < 1:
-            raise ValueError(f"ffn_expansion must be a whole number >= 1, got {config.ffn_expansion!r}")
         self.config = config
         d = config.embed_dim
         hidden = config.ffn_expansion * d

@@ -286,6 +286,16 @@ def test_train_cli_rejects_bad_config(tmp_path, capsys):
     assert not (tmp_path / "r").exists()
 
 
+@pytest.mark.parametrize("network", ['transformer = "xyz"', "ffn_expansion = 0", "embed_dim = 100\nn_heads = 3",
+                                     'init = "zeros"'])
+def test_train_cli_rejects_an_impossible_network(tmp_path, capsys, network):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(f"[network]\n{network}\n")
+    rc = main(["train", "--config", str(bad), "--out", str(tmp_path / "r"), "--no-progress"])
+    assert "invalid training config" in rejection_line(rc, capsys.readouterr().err, network)
+    assert not (tmp_path / "r").exists()
+
+
 def test_device_auto_is_this_machine_and_a_missing_gpu_is_one_line(tmp_path, capsys, monkeypatch):
     from policy.ppo import resolve_device
 
