@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import json
-from dataclasses import replace
 
 from policy.dataset import DEFAULT_DATASET, load_dataset
 from policy.evaluate import evaluate
@@ -28,8 +27,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
-    data = load_dataset(args.dataset)
-    data = replace(data, items=data.items[: args.instances])
+    data = load_dataset(args.dataset).head(args.instances)
     policy = load_policy(args.checkpoint)
     forwards = {"eager": policy.net, "traced": policy.inference}
     rows = []
