@@ -50,10 +50,10 @@ class NetworkConfig:
             raise ValueError(f"transformer must be one of {TRANSFORMERS}, got {self.transformer!r}")
         if self.init not in INITS:
             raise ValueError(f"init must be one of {INITS}, got {self.init!r}")
-        for name in ("embed_dim", "n_blocks", "n_heads", "ffn_expansion"):
+        for name, least in (("embed_dim", 1), ("n_blocks", 0), ("n_heads", 1), ("ffn_expansion", 1)):
             value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or value < (0 if name == "n_blocks" else 1):
-                raise ValueError(f"{name} must be a whole number >= {0 if name == 'n_blocks' else 1}, got {value!r}")
+            if not isinstance(value, int) or isinstance(value, bool) or value < least:
+                raise ValueError(f"{name} must be a whole number >= {least}, got {value!r}")
         if self.embed_dim % self.n_heads:
             raise ValueError(f"embed_dim {self.embed_dim} is not a multiple of n_heads {self.n_heads}")
 
