@@ -10,3 +10,15 @@ def rejection_line(rc: int | None, err: str, context: object = None) -> str:
     lines = err.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in err, (context, err)
     return lines[0]
+
+
+def cli_rejection(argv: list[str], capsys, context: object = None) -> str:
+    """Run the CLI on `argv` and return its one stderr line, asserting a clean rejection
+    (argparse's own rejections leave by SystemExit, the commands' by exit code 2)."""
+    from cell.cli import main
+
+    try:
+        rc = main(argv)
+    except SystemExit as exc:
+        rc = exc.code
+    return rejection_line(rc, capsys.readouterr().err, context)

@@ -4,7 +4,7 @@ generator that wrote the fixed test files."""
 import numpy as np
 import pytest
 
-from cli_helpers import rejection_line
+from cli_helpers import cli_rejection
 from policy.dataset import DEFAULT_DATASET, load_dataset, rs_item_types, sample_rs_dataset, save_dataset
 from policy.errors import InputError
 
@@ -104,12 +104,6 @@ def test_save_keeps_the_old_file_when_writing_fails(tmp_path, monkeypatch):
     ],
 )
 def test_bad_dataset_requests_are_one_line_errors(tmp_path, capsys, args, message):
-    from cell.cli import main
-
     out = tmp_path / "d.npz"
-    try:
-        rc = main(["dataset", "--out", str(out), *args])
-    except SystemExit as exc:  # argparse's own rejections (the seed's type)
-        rc = exc.code
-    assert message in rejection_line(rc, capsys.readouterr().err, args)
+    assert message in cli_rejection(["dataset", "--out", str(out), *args], capsys, args)
     assert not out.exists()

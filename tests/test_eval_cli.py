@@ -6,7 +6,7 @@ import sys
 
 import numpy as np
 import pytest
-from cli_helpers import rejection_line
+from cli_helpers import cli_rejection, rejection_line
 
 
 def gopt_cell(*args, cwd=None):
@@ -109,13 +109,7 @@ def test_eval_on_the_cell_test_file_uses_its_own_bin(capsys):
     ],
 )
 def test_bad_bin_and_item_scale_combinations(capsys, args, message):
-    from cell.cli import main
-
-    try:
-        rc = main(["eval", "--policy", "bestfit", "--instances", "1", *args])
-    except SystemExit as exc:  # argparse's own rejections (already one line, exit 2)
-        rc = exc.code
-    assert message in rejection_line(rc, capsys.readouterr().err, args)
+    assert message in cli_rejection(["eval", "--policy", "bestfit", "--instances", "1", *args], capsys, args)
 
 
 @pytest.mark.parametrize("command", [
@@ -128,14 +122,8 @@ def test_bad_bin_and_item_scale_combinations(capsys, args, message):
 ])
 def test_a_negative_seed_is_refused_before_anything_runs(tmp_path, monkeypatch, capsys, command):
     """numpy and torch refuse negative seeds deep inside; every command says so up front."""
-    from cell.cli import main
-
     monkeypatch.chdir(tmp_path)
-    try:
-        rc = main([*command, "--seed", "-1"])
-    except SystemExit as exc:
-        rc = exc.code
-    assert "a seed must be a non-negative integer" in rejection_line(rc, capsys.readouterr().err, command)
+    assert "a seed must be a non-negative integer" in cli_rejection([*command, "--seed", "-1"], capsys, command)
     assert list(tmp_path.iterdir()) == []
 
 

@@ -5,8 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from cell.cli import main
-from cli_helpers import rejection_line
+from cli_helpers import cli_rejection
 
 EARLIER = b'{"episode": 0, "key": "abc", "seed": 0}\n'
 
@@ -18,14 +17,6 @@ def out(tmp_path):
     (d / "episodes.jsonl").write_bytes(EARLIER)
     (d / "sweep.csv").write_text("buffer_cm\n0\n")
     return d
-
-
-def _rejected(argv, capsys):
-    try:
-        rc = main(argv)
-    except SystemExit as exc:  # argparse's own errors
-        rc = exc.code
-    return rejection_line(rc, capsys.readouterr().err)
 
 
 def _untouched(out):
@@ -46,27 +37,27 @@ def _untouched(out):
     (["--buffer-cm", "abc"], "invalid float"),
 ])
 def test_run_rejects_bad_input_and_keeps_earlier_results(out, capsys, extra, message):
-    line = _rejected(["run", "--out", str(out), "--policy", "bestfit", *extra], capsys)
+    line = cli_rejection(["run", "--out", str(out), "--policy", "bestfit", *extra], capsys)
     assert message in line
     _untouched(out)
 
 
 def test_run_rejects_unreadable_and_invalid_configs(tmp_path, out, capsys):
-    assert "cannot read config" in _rejected(["run", "--out", str(out), "--config", str(tmp_path / "no.toml")], capsys)
+    assert "cannot read config" in cli_rejection(["run", "--out", str(out), "--config", str(tmp_path / "no.toml")], capsys)
     bad = tmp_path / "bad.toml"
     bad.write_text("[episode\nbuffer_cm = 1")
-    assert "not valid TOML" in _rejected(["run", "--out", str(out), "--config", str(bad)], capsys)
+    assert "not valid TOML" in cli_rejection(["run", "--out", str(out), "--config", str(bad)], capsys)
     unknown = tmp_path / "unknown.toml"
     unknown.write_text("[bins]\ngrid_cel = 0.01\n")
-    assert "unknown config key" in _rejected(["run", "--out", str(out), "--config", str(unknown)], capsys)
+    assert "unknown config key" in cli_rejection(["run", "--out", str(out), "--config", str(unknown)], capsys)
     _untouched(out)
 
 
 def test_unwritable_output_is_rejected_before_anything_runs(tmp_path, capsys):
     (tmp_path / "afile").write_text("")
     target = tmp_path / "afile" / "run"
-    assert "output folder" in _rejected(["run", "--out", str(target), "--policy", "bestfit"], capsys)
-    assert "output folder" in _rejected(
+    assert "output folder" in cli_rejection(["run", "--out", str(target), "--policy", "bestfit"], capsys)
+    assert "output folder" in cli_rejection(
         ["sweep", "--buffers", "0", "--episodes", "1", "--out", str(target), "--policy", "bestfit"], capsys)
     assert (tmp_path / "afile").read_text() == ""
 
@@ -83,14 +74,14 @@ def test_unwritable_output_is_rejected_before_anything_runs(tmp_path, capsys):
     (["--buffers", "0", "--ray-address", "127.0.0.1:9"], "--backend ray"),
 ])
 def test_sweep_rejects_bad_input_and_keeps_earlier_results(out, capsys, extra, message):
-    line = _rejected(["sweep", "--out", str(out), "--episodes", "2", "--policy", "bestfit", *extra], capsys)
+    line = cli_rejection(["sweep", "--out", str(out), "--episodes", "2", "--policy", "bestfit", *extra], capsys)
     assert message in line
     _untouched(out)
 
 
-def test_sweep_with_unreachable_ray_cluster_is_rejected(out, capsys):
+def test_sweep_with_unreachable_ray_cluster_iscli_rejection(out, capsys):
     pytest.importorskip("ray")
-    line = _rejected(["sweep", "--out", str(out), "--buffers", "0,0.7", "--episodes", "1", "--policy", "bestfit",
+    line = cli_rejection(["sweep", "--out", str(out), "--buffers", "0,0.7", "--episodes", "1", "--policy", "bestfit",
                       "--backend", "ray", "--ray-address", "127.0.0.1:9"], capsys)
     assert "cannot reach Ray cluster at 127.0.0.1:9" in line
     _untouched(out)
@@ -105,5 +96,5 @@ def test_sweep_with_unreachable_ray_cluster_is_rejected(out, capsys):
 def test_video_rejects_bad_input(tmp_path, capsys, monkeypatch, extra, message):
     monkeypatch.chdir(tmp_path)
     argv = ["video", "--out", "rollout.mp4", "--policy", "bestfit", *extra]
-    assert message in _rejected(argv, capsys)
+    assert message in cli_rejection(argv, capsys)
     assert list(tmp_path.iterdir()) == []
