@@ -49,6 +49,7 @@ class RunOptions:
     eval_dataset: Path = DEFAULT_DATASET
     checkpoint_every: int = 100_000  # env steps
     init_from: Path | None = None  # policy checkpoint whose weights start a fresh run (ignored on resume)
+    total_steps: int | None = None  # the lr horizon a resumed run moves to; None keeps the run's own
     log_every: int = 6_400  # env steps per CSV row (means over the updates in between)
     progress: bool = True
 
@@ -100,8 +101,9 @@ class TrainingRun:
                 self.notes.append(f"{out} holds a run, so it resumes from its own state; "
                                   f"--init-from {options.init_from} only seeds a new run")
             state, tensors = read_train_state(state_path)
-            saved = TrainConfig.from_dict(state["config"])
-            config = replace(saved, ppo=replace(saved.ppo, total_steps=config.ppo.total_steps))
+            config = TrainConfig.from_dict(state["config"])
+            if options.total_steps is not None:
+                config = replace(config, ppo=replace(config.ppo, total_steps=options.total_steps))
             self.trainer = PPOTrainer(config, device=options.device)
             if (moved := restore_train_state(self.trainer, state, tensors, state_path)) is not None:
                 self.notes.append(moved)

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 import torch
 
-from cell.cli import main
+from cell.cli import build_parser, main
+from cell.commands.train import build_config, run_options
 from policy.checkpoint import load_policy_checkpoint, read_train_state, restore_train_state, save_policy, save_train_state
 from policy.errors import InputError
 from policy.gopt_agent import GOPTPolicy, load_policy
@@ -104,7 +105,7 @@ def test_training_run_resumes_after_stop(tmp_path):
     one = TrainingRun(replace(config, ppo=replace(config.ppo, total_steps=256)), options(tmp_path / "one"))
     one.run()
     TrainingRun(replace(config, ppo=replace(config.ppo, total_steps=128)), options(tmp_path / "two")).run()
-    again = TrainingRun(one.config, options(tmp_path / "two"), resume=True)
+    again = TrainingRun(config, replace(options(tmp_path / "two"), total_steps=256), resume=True)
     assert again.trainer.global_step == 128
     again.run()
     assert weights_equal(one.trainer.net, again.trainer.net)
@@ -224,6 +225,27 @@ def test_train_cli_with_config_file_writes_run_and_best(tmp_path, capsys):
     assert 0 < best["eval"]["uti"] <= 1 and best["eval"]["instances"] == 4
     net, _ = load_policy_checkpoint(out / "best.safetensors")
     assert net.config.embed_dim == 32
+
+
+def test_resume_keeps_the_runs_lr_horizon_unless_total_steps_is_given(tmp_path):
+    """A resumed run keeps the horizon it was started with; --total-steps moves it. (The
+    preset's 40 M used to replace the horizon of a run resumed without the flag.)"""
+    config = tmp_path / "tiny.toml"
+    config.write_text(TINY_TOML)
+    out = tmp_path / "run"
+    argv = ["train", "--config", str(config), "--out", str(out), "--eval-every", "0", "--checkpoint-every", "32",
+            "--no-progress"]
+    assert main([*argv, "--total-steps", "32"]) == 0
+
+    def resumed(*flags):
+        args = build_parser().parse_args([*argv, *flags])
+        return TrainingRun(build_config(args), run_options(args), resume=True).config.ppo.total_steps
+
+    assert resumed() == 32
+    assert resumed("--total-steps", "64") == 64
+    assert main(argv) == 0  # the CLI path: nothing left to train
+    state, _ = read_train_state(out / "state.safetensors")
+    assert state["config"]["ppo"]["total_steps"] == 32 and state["global_step"] == 32
 
 
 def test_train_init_from_starts_with_the_checkpoint_weights(tmp_path, capsys):

@@ -2,8 +2,9 @@
 
 Configuration: the paper's defaults, then `--preset`, then `--config FILE.toml`
 (sections [ppo], [env], [network], key `seed`), then the flags given explicitly.
-A directory that already holds a run is resumed (its saved config wins, except
-`--total-steps`; an `--init-from` given then is reported and ignored).
+A directory that already holds a run is resumed with its saved config; `--total-steps`
+given then moves its lr horizon (without it the run keeps its own), and an `--init-from`
+given then is reported and ignored.
 """
 
 from __future__ import annotations
@@ -106,26 +107,31 @@ def build_config(args: argparse.Namespace):
     return config
 
 
-def run(args: argparse.Namespace) -> int:
-    from cell.cli import print_json
+def run_options(args: argparse.Namespace):
+    """How the run is driven (not what it learns): out dir, device, evals, checkpoints,
+    and the lr horizon a resumed run moves to (only when --total-steps is given)."""
     from policy.ppo import resolve_device
-    from policy.training import RunOptions, TrainingRun, set_threads
+    from policy.training import RunOptions
 
-    device = resolve_device(args.device)
-    set_threads(args.threads)
-    config = build_config(args)
     options = RunOptions(
         out_dir=args.out,
-        device=device.type,
+        device=resolve_device(args.device).type,
         eval_every=args.eval_every,
         eval_instances=args.eval_instances,
         checkpoint_every=max(1, args.checkpoint_every),
         progress=not args.no_progress,
         init_from=args.init_from,
+        total_steps=args.total_steps,
     )
-    if args.eval_dataset is not None:
-        options = replace(options, eval_dataset=args.eval_dataset)
-    training = TrainingRun(config, options, resume=True if args.resume else None)
+    return options if args.eval_dataset is None else replace(options, eval_dataset=args.eval_dataset)
+
+
+def run(args: argparse.Namespace) -> int:
+    from cell.cli import print_json
+    from policy.training import TrainingRun, set_threads
+
+    set_threads(args.threads)
+    training = TrainingRun(build_config(args), run_options(args), resume=True if args.resume else None)
     for note in training.notes:
         print(f"note: {note}", file=sys.stderr)
     summary = training.run()
