@@ -50,6 +50,7 @@ class RunOptions:
     checkpoint_every: int = 100_000  # env steps
     init_from: Path | None = None  # policy checkpoint whose weights start a fresh run (ignored on resume)
     total_steps: int | None = None  # the lr horizon a resumed run moves to; None keeps the run's own
+    learning_rate: float | None = None  # the peak lr a resumed run's schedule moves to; None keeps the run's own
     log_every: int = 6_400  # env steps per CSV row (means over the updates in between)
     progress: bool = True
 
@@ -102,8 +103,9 @@ class TrainingRun:
                                   f"--init-from {options.init_from} only seeds a new run")
             state, tensors = read_train_state(state_path)
             config = TrainConfig.from_dict(state["config"])
-            if options.total_steps is not None:
-                config = replace(config, ppo=replace(config.ppo, total_steps=options.total_steps))
+            moved = {k: v for k, v in (("total_steps", options.total_steps), ("learning_rate", options.learning_rate))
+                     if v is not None}
+            config = replace(config, ppo=replace(config.ppo, **moved))
             self.trainer = PPOTrainer(config, device=options.device)
             if (moved := restore_train_state(self.trainer, state, tensors, state_path)) is not None:
                 self.notes.append(moved)

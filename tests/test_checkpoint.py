@@ -227,22 +227,25 @@ def test_train_cli_with_config_file_writes_run_and_best(tmp_path, capsys):
     assert net.config.embed_dim == 32
 
 
-def test_resume_keeps_the_runs_lr_horizon_unless_total_steps_is_given(tmp_path):
-    """A resumed run keeps the horizon it was started with; --total-steps moves it. (The
-    preset's 40 M used to replace the horizon of a run resumed without the flag.)"""
+def test_resume_keeps_the_runs_lr_schedule_unless_total_steps_or_learning_rate_is_given(tmp_path):
+    """A resumed run keeps the lr horizon and peak it was started with; --total-steps and
+    --learning-rate move them. (The preset's 40 M used to replace the horizon of a run
+    resumed without the flag.)"""
     config = tmp_path / "tiny.toml"
     config.write_text(TINY_TOML)
     out = tmp_path / "run"
     argv = ["train", "--config", str(config), "--out", str(out), "--eval-every", "0", "--checkpoint-every", "32",
             "--no-progress"]
-    assert main([*argv, "--total-steps", "32"]) == 0
+    assert main([*argv, "--total-steps", "32", "--learning-rate", "3e-4"]) == 0
 
     def resumed(*flags):
         args = build_parser().parse_args([*argv, *flags])
-        return TrainingRun(build_config(args), run_options(args), resume=True).config.ppo.total_steps
+        ppo = TrainingRun(build_config(args), run_options(args), resume=True).config.ppo
+        return ppo.total_steps, ppo.learning_rate
 
-    assert resumed() == 32
-    assert resumed("--total-steps", "64") == 64
+    assert resumed() == (32, 3e-4)
+    assert resumed("--total-steps", "64") == (64, 3e-4)
+    assert resumed("--total-steps", "64", "--learning-rate", "1e-5") == (64, 1e-5)
     assert main(argv) == 0  # the CLI path: nothing left to train
     state, _ = read_train_state(out / "state.safetensors")
     assert state["config"]["ppo"]["total_steps"] == 32 and state["global_step"] == 32

@@ -3,8 +3,9 @@
 Configuration: the paper's defaults, then `--preset`, then `--config FILE.toml`
 (sections [ppo], [env], [network], key `seed`), then the flags given explicitly.
 A directory that already holds a run is resumed with its saved config; `--total-steps`
-given then moves its lr horizon (without it the run keeps its own), and an `--init-from`
-given then is reported and ignored.
+and `--learning-rate` given then move its lr schedule (the horizon and the peak of the
+linear decay; without them the run keeps its own), and an `--init-from` given then is
+reported and ignored.
 """
 
 from __future__ import annotations
@@ -109,7 +110,7 @@ def build_config(args: argparse.Namespace):
 
 def run_options(args: argparse.Namespace):
     """How the run is driven (not what it learns): out dir, device, evals, checkpoints,
-    and the lr horizon a resumed run moves to (only when --total-steps is given)."""
+    and the lr schedule a resumed run moves to (only when --total-steps or --learning-rate is given)."""
     from policy.ppo import resolve_device
     from policy.training import RunOptions
 
@@ -122,6 +123,7 @@ def run_options(args: argparse.Namespace):
         progress=not args.no_progress,
         init_from=args.init_from,
         total_steps=args.total_steps,
+        learning_rate=args.learning_rate,
     )
     return options if args.eval_dataset is None else replace(options, eval_dataset=args.eval_dataset)
 
