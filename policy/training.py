@@ -103,9 +103,8 @@ class TrainingRun:
                                   f"--init-from {options.init_from} only seeds a new run")
             state, tensors = read_train_state(state_path)
             config = TrainConfig.from_dict(state["config"])
-            moved = {k: v for k, v in (("total_steps", options.total_steps), ("learning_rate", options.learning_rate))
-                     if v is not None}
-            config = replace(config, ppo=replace(config.ppo, **moved))
+            schedule = {"total_steps": options.total_steps, "learning_rate": options.learning_rate}
+            config = replace(config, ppo=replace(config.ppo, **{k: v for k, v in schedule.items() if v is not None}))
             self.trainer = PPOTrainer(config, device=options.device)
             if (moved := restore_train_state(self.trainer, state, tensors, state_path)) is not None:
                 self.notes.append(moved)
