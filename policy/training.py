@@ -97,6 +97,7 @@ class TrainingRun:
         self.wall_s = 0.0
         self.init_from: dict | None = None
         self.notes: list[str] = []  # what the caller should tell the user before the run starts
+        self.resumed_at: int | None = None  # env steps of the state this run continues, None: a new run
         if state_path.exists():
             if options.init_from is not None:
                 self.notes.append(f"{out} holds a run, so it resumes from its own state; "
@@ -112,6 +113,8 @@ class TrainingRun:
             self.wall_s = float(state.get("wall_s", 0.0))
             self.init_from = state.get("init_from")
             self.rows = self._read_log(out / "train.csv", self.trainer.global_step)
+            self.resumed_at = self.trainer.global_step
+            self.notes.append(self._resume_note(out))
         else:
             self.trainer = PPOTrainer(config, device=options.device)
             if options.init_from is not None:
@@ -124,6 +127,15 @@ class TrainingRun:
             if options.eval_every > 0 and options.eval_instances > 0
             else None
         )
+
+    def _resume_note(self, out: Path) -> str:
+        step, ppo = self.trainer.global_step, self.trainer.config.ppo
+        if step >= ppo.total_steps:
+            return (f"{out} is at {step:,} env steps, its horizon: nothing left to train "
+                    f"(--total-steps N > {step:,} goes on)")
+        schedule = (f"lr {self.trainer.learning_rate():.3g}, decaying linearly to 0 at {ppo.total_steps:,}"
+                    if ppo.anneal_lr else f"lr {ppo.learning_rate:.3g} up to {ppo.total_steps:,}")
+        return f"resuming {out} at {step:,} env steps: {schedule}"
 
     # ------------------------------------------------------------------ log
     @staticmethod

@@ -227,10 +227,10 @@ def test_train_cli_with_config_file_writes_run_and_best(tmp_path, capsys):
     assert net.config.embed_dim == 32
 
 
-def test_resume_keeps_the_runs_lr_schedule_unless_total_steps_or_learning_rate_is_given(tmp_path):
+def test_resume_keeps_the_runs_lr_schedule_unless_total_steps_or_learning_rate_is_given(tmp_path, capsys):
     """A resumed run keeps the lr horizon and peak it was started with; --total-steps and
     --learning-rate move them. (The preset's 40 M used to replace the horizon of a run
-    resumed without the flag.)"""
+    resumed without the flag.) It says where it resumes and which flags it ignores."""
     config = tmp_path / "tiny.toml"
     config.write_text(TINY_TOML)
     out = tmp_path / "run"
@@ -240,13 +240,19 @@ def test_resume_keeps_the_runs_lr_schedule_unless_total_steps_or_learning_rate_i
 
     def resumed(*flags):
         args = build_parser().parse_args([*argv, *flags])
-        ppo = TrainingRun(build_config(args), run_options(args), resume=True).config.ppo
-        return ppo.total_steps, ppo.learning_rate
+        training = TrainingRun(build_config(args), run_options(args), resume=True)
+        return training.config.ppo.total_steps, training.config.ppo.learning_rate, training.notes
 
-    assert resumed() == (32, 3e-4)
-    assert resumed("--total-steps", "64") == (64, 3e-4)
-    assert resumed("--total-steps", "64", "--learning-rate", "1e-5") == (64, 1e-5)
-    assert main(argv) == 0  # the CLI path: nothing left to train
+    assert resumed()[:2] == (32, 3e-4)
+    assert resumed("--total-steps", "64")[:2] == (64, 3e-4)
+    *schedule, notes = resumed("--total-steps", "64", "--learning-rate", "1e-5")
+    assert schedule == [64, 1e-5]
+    assert f"resuming {out} at 32 env steps: lr 5e-06, decaying linearly to 0 at 64" in notes
+    capsys.readouterr()
+    assert main([*argv, "--num-envs", "4", "--seed", "3"]) == 0  # the CLI path: nothing left to train
+    err = capsys.readouterr().err
+    assert "32 env steps, its horizon: nothing left to train" in err
+    assert "--config, --seed, --num-envs: ignored, a resumed run keeps its saved config" in err
     state, _ = read_train_state(out / "state.safetensors")
     assert state["config"]["ppo"]["total_steps"] == 32 and state["global_step"] == 32
 

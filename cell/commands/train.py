@@ -4,8 +4,8 @@ Configuration: the paper's defaults, then `--preset`, then `--config FILE.toml`
 (sections [ppo], [env], [network], key `seed`), then the flags given explicitly.
 A directory that already holds a run is resumed with its saved config; `--total-steps`
 and `--learning-rate` given then move its lr schedule (the horizon and the peak of the
-linear decay; without them the run keeps its own), and an `--init-from` given then is
-reported and ignored.
+linear decay; without them the run keeps its own); the other config flags and an
+`--init-from` given then are reported and ignored.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ PPO_FLAGS = {
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", type=Path, help="TOML file with [ppo], [env], [network] sections")
-    parser.add_argument("--preset", default="paper", help="named settings from policy.ppo.PRESETS (default: paper)")
+    parser.add_argument("--preset", help="named settings from policy.ppo.PRESETS (default: paper)")
     parser.add_argument("--out", type=Path, default=Path("runs/train"), help="run directory (default runs/train)")
     parser.add_argument("--total-steps", type=int, help="env steps to train for (also the lr-decay horizon)")
     parser.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"),
@@ -69,9 +69,10 @@ def read_toml(path: Path) -> dict:
 def build_config(args: argparse.Namespace):
     from policy.ppo import PRESETS, TrainConfig
 
-    if args.preset not in PRESETS:
-        raise InputError(f"unknown preset '{args.preset}'; choose from {', '.join(PRESETS)}")
-    layers = [PRESETS[args.preset]]
+    preset = args.preset or "paper"
+    if preset not in PRESETS:
+        raise InputError(f"unknown preset '{preset}'; choose from {', '.join(PRESETS)}")
+    layers = [PRESETS[preset]]
     if args.config is not None:
         layers.append(read_toml(args.config))
     merged: dict = {"ppo": {}, "env": {}, "network": {}}
@@ -108,6 +109,14 @@ def build_config(args: argparse.Namespace):
     return config
 
 
+def config_flags_given(args: argparse.Namespace) -> list[str]:
+    """The flags given that shape what a new run learns; a resumed run keeps its saved
+    config, so these do nothing there (--learning-rate and --total-steps move its schedule)."""
+    names = ["config", "preset", "seed", "bin_size", "normalization", "transformer", "norm_adv", "bf16_rollout",
+             "bf16_update", *(name for name in PPO_FLAGS if name != "learning_rate")]
+    return [f"--{name.replace('_', '-')}" for name in names if getattr(args, name) is not None]
+
+
 def run_options(args: argparse.Namespace):
     """How the run is driven (not what it learns): out dir, device, evals, checkpoints,
     and the lr schedule a resumed run moves to (only when --total-steps or --learning-rate is given)."""
@@ -134,7 +143,11 @@ def run(args: argparse.Namespace) -> int:
 
     set_threads(args.threads)
     training = TrainingRun(build_config(args), run_options(args), resume=True if args.resume else None)
-    for note in training.notes:
+    notes = training.notes
+    if training.resumed_at is not None and (ignored := config_flags_given(args)):
+        notes = [*notes, f"{', '.join(ignored)}: ignored, a resumed run keeps its saved config "
+                         "(--total-steps and --learning-rate move its lr schedule)"]
+    for note in notes:
         print(f"note: {note}", file=sys.stderr)
     summary = training.run()
     if args.json:
