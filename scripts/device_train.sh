@@ -9,8 +9,9 @@
 # RUN.safetensors.gz, for a state over the repository's 20 MiB file limit) and its log
 # docs/RUN/train.csv (default gopt_rs10_wide, the widened network the shipped
 # checkpoint comes from). TOTAL_STEPS is the lr horizon (default: the run's own, from its
-# saved config; the committed widened run's is 7.2 M, and its state is at 6.4 M, so
-# give a longer one, for example 16000000, to train for more than ~0.8 M steps). The files land in $OUT, which the device tool sends back; nothing here
+# saved config; the committed widened run's is 7.2 M, and its state is at 7.0 M, so
+# give a longer one, for example 16000000, to train for more than ~0.2 M steps).
+# The files land in $OUT, which the device tool sends back; nothing here
 # needs MuJoCo, and the machine's own python3 (PyTorch, numpy, numba, safetensors, tqdm,
 # matplotlib, opencv) runs it. The CPU-made state resumes on CUDA with its action sampler
 # reseeded (a note says so). Back here: copy state.safetensors to

@@ -26,6 +26,8 @@ PPO_FLAGS = {
     "num_envs": int, "num_steps": int, "minibatch_size": int, "update_epochs": int, "learning_rate": float,
     "ent_coef": float, "clip_coef": float, "gae_lambda": float, "max_grad_norm": float,
 }
+# PPOConfig switches with a --name / --no-name flag
+PPO_SWITCHES = ("norm_adv", "bf16_rollout", "bf16_update")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -47,9 +49,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--bin-size", type=int, nargs=3, metavar=("L", "W", "H"))
     parser.add_argument("--normalization", choices=("per_axis", "max_dim"))
     parser.add_argument("--transformer", choices=("pt", "none", "mlp"), help="ablation: pt | none | mlp")
-    parser.add_argument("--norm-adv", action=argparse.BooleanOptionalAction, default=None)
-    parser.add_argument("--bf16-rollout", action=argparse.BooleanOptionalAction, default=None)
-    parser.add_argument("--bf16-update", action=argparse.BooleanOptionalAction, default=None)
+    for name in PPO_SWITCHES:
+        parser.add_argument(f"--{name.replace('_', '-')}", action=argparse.BooleanOptionalAction, default=None)
     for name, kind in PPO_FLAGS.items():
         parser.add_argument(f"--{name.replace('_', '-')}", type=kind, dest=name)
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -88,7 +89,7 @@ def build_config(args: argparse.Namespace):
             ppo[name] = getattr(args, name)
     if args.total_steps is not None:
         ppo["total_steps"] = args.total_steps
-    for name in ("norm_adv", "bf16_rollout", "bf16_update"):
+    for name in PPO_SWITCHES:
         if getattr(args, name) is not None:
             ppo[name] = getattr(args, name)
     if args.bin_size is not None:
@@ -112,8 +113,8 @@ def build_config(args: argparse.Namespace):
 def config_flags_given(args: argparse.Namespace) -> list[str]:
     """The flags given that shape what a new run learns; a resumed run keeps its saved
     config, so these do nothing there (--learning-rate and --total-steps move its schedule)."""
-    names = ["config", "preset", "seed", "bin_size", "normalization", "transformer", "norm_adv", "bf16_rollout",
-             "bf16_update", *(name for name in PPO_FLAGS if name != "learning_rate")]
+    names = ["config", "preset", "seed", "bin_size", "normalization", "transformer", *PPO_SWITCHES,
+             *(name for name in PPO_FLAGS if name != "learning_rate")]
     return [f"--{name.replace('_', '-')}" for name in names if getattr(args, name) is not None]
 
 
