@@ -97,7 +97,7 @@ class TrainingRun:
         self.wall_s = 0.0
         self.init_from: dict | None = None
         self.notes: list[str] = []  # what the caller should tell the user before the run starts
-        self.resumed_at: int | None = None  # env steps of the state this run continues, None: a new run
+        self.resumed = False  # whether this run continues a saved state (a new run: False)
         if state_path.exists():
             if options.init_from is not None:
                 self.notes.append(f"{out} holds a run, so it resumes from its own state; "
@@ -113,7 +113,7 @@ class TrainingRun:
             self.wall_s = float(state.get("wall_s", 0.0))
             self.init_from = state.get("init_from")
             self.rows = self._read_log(out / "train.csv", self.trainer.global_step)
-            self.resumed_at = self.trainer.global_step
+            self.resumed = True
             self.notes.append(self._resume_note(out))
         else:
             self.trainer = PPOTrainer(config, device=options.device)

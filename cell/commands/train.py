@@ -145,7 +145,7 @@ def run(args: argparse.Namespace) -> int:
     set_threads(args.threads)
     training = TrainingRun(build_config(args), run_options(args), resume=True if args.resume else None)
     notes = training.notes
-    if training.resumed_at is not None and (ignored := config_flags_given(args)):
+    if training.resumed and (ignored := config_flags_given(args)):
         notes = [*notes, f"{', '.join(ignored)}: ignored, a resumed run keeps its saved config "
                          "(--total-steps and --learning-rate move its lr schedule)"]
     for note in notes:
