@@ -18,7 +18,7 @@ import numpy as np
 from cell import episode
 from cell.config import CellConfig
 from cell.episode_config import EpisodeConfig
-from cell.scene import ROBOT_PREFIX
+from cell.scene.compose import ROBOT_PREFIX
 
 
 def main() -> None:

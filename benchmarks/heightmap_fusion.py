@@ -25,7 +25,7 @@ import numpy as np
 from benchmarks import perception_scenes as ps
 from cell.cameras import CameraRenderer
 from cell.config import CellConfig
-from cell.scene import camera_xyaxes
+from cell.scene.compose import camera_xyaxes
 from perception.camera import DepthFrame
 from perception.heightmap import BinGrid, HeightmapConfig, build_heightmap, heights_to_cells
 from perception.noise import SensorNoise, noise_profile

@@ -8,15 +8,16 @@ import os
 import time
 from typing import Any
 
-from cell.config import CellConfig
+from cell.commands.episode_args import episode_config, load_cell_config, positive_episodes
 
 TARGET_WALL_S_PER_ITEM = 2.0
 
 
 def bench_episode(args: Any) -> dict[str, Any]:
-    """Runs `episodes` seeded episodes (default 1) of the default cell (or `config`) and
-    sums their time and items. Reads optional `policy`, `noise`, `seed`, `max_items`,
-    `episodes`, `config` from `args`.
+    """Runs `episodes` seeded episodes (default 1) of the cell `run` would build from the
+    same flags and sums their time and items. Reads the optional episode flags of `run`
+    (`cell`, `config`, `catalog`, `policy`, `noise`, `buffer_cm`, `buffer_mode`, `seed`,
+    `max_items`) and `episodes` from `args`.
 
     `wall_s_per_item` includes building each cell (scene, pile drop, IK seeds), as a
     user waits for it; `loop_s_per_item` leaves that out. `sim_s / wall_s` is the
@@ -33,15 +34,10 @@ def bench_episode(args: Any) -> dict[str, Any]:
         torch.set_num_threads(1)
         from cell.episode import check_episode_inputs, run_episode
 
-        config_file = getattr(args, "config", None)
-        cell_config = CellConfig.from_toml(config_file) if config_file else CellConfig()
-        base = cell_config.episode
-        cfg = dataclasses.replace(
-            base, policy=getattr(args, "policy", None) or base.policy, noise=getattr(args, "noise", None) or base.noise,
-            seed=getattr(args, "seed", None) or base.seed, max_items=getattr(args, "max_items", None) or base.max_items,
-        )
+        cell_config = load_cell_config(args)
+        cfg = episode_config(args, cell_config)
         check_episode_inputs(cfg)
-        episodes = int(getattr(args, "episodes", None) or 1)
+        episodes = positive_episodes(getattr(args, "episodes", None) or 1)
         cpu = time.process_time()
         records = [run_episode(cell_config, dataclasses.replace(cfg, seed=cfg.seed + i)) for i in range(episodes)]
         cpu = time.process_time() - cpu
@@ -56,7 +52,8 @@ def bench_episode(args: Any) -> dict[str, Any]:
         return round(x / items, 3) if items else None
 
     return {
-        "policy": cfg.policy, "noise": cfg.noise, "episodes": episodes, "items_packed": items,
+        "policy": cfg.policy, "noise": cfg.noise, "buffer_cm": cfg.buffer_cm, "buffer_mode": cfg.buffer_mode,
+        "cell_preset": cell_config.preset or "default", "catalog": records[0].catalog, "episodes": episodes, "items_packed": items,
         "end_reasons": [r.end_reason for r in records],
         "wall_s": round(wall, 3), "setup_s": round(setup, 3), "sim_s": round(sim, 3), "cpu_s": round(cpu, 3),
         "wall_s_per_item": per_item(wall), "loop_s_per_item": per_item(wall - setup), "cpu_s_per_item": per_item(cpu),

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import math
 import sys
 from typing import Any, Sequence
 
@@ -42,6 +43,39 @@ def seed_arg(text: str) -> int:
         return check_seed(value)
     except InputError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def int_at_most(hi: int, lo: int = 1):
+    """argparse type for a size or count whose upper bound keeps what it allocates in memory;
+    argparse's one-line error names the flag. Values below `lo` pass through to the
+    command's own check, which says what they mean (the message here names the range)."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"invalid int value: {text!r}") from None
+        if value > hi:
+            raise argparse.ArgumentTypeError(f"must be between {lo} and {hi}, got {value}")
+        return value
+
+    return parse
+
+
+def finite_float(lo: float, hi: float):
+    """argparse type for a number in (lo, hi]: finite, above `lo`, at most `hi` (nan, inf
+    and the bounds' outside are one-line errors naming the flag)."""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"invalid float value: {text!r}") from None
+        if not (math.isfinite(value) and lo < value <= hi):
+            raise argparse.ArgumentTypeError(f"must be a number in ({lo:g}, {hi:g}], got {text}")
+        return value
+
+    return parse
 
 
 def print_json(obj: Any) -> None:

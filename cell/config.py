@@ -27,6 +27,8 @@ from typing import Any
 
 from cell.episode_config import EpisodeConfig
 from cell.perception_config import PerceptionConfig
+from cell.scene.catalog import Catalog, check_catalog, is_catalog_file, load_catalog
+from perception.picking import PickConfig
 from policy.errors import InputError
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -34,6 +36,16 @@ ASSETS_DIR = REPO_ROOT / "assets"
 
 Vec2 = tuple[float, float]
 Vec3 = tuple[float, float, float]
+
+# The suction tool as drawn (assets/suction_tool.xml): a 40 mm cup rated 75 N and 2 N m
+REFERENCE_CUP_DIAMETER = 0.040
+REFERENCE_CUP_FORCE = 75.0
+REFERENCE_CUP_MOMENT = 2.0
+# UR5e rated payload, kg; the tool (assets/suction_tool.xml) takes 0.55 of it
+ARM_PAYLOAD_KG = 5.0
+TOOL_MASS_KG = 0.55
+PRESET_DIR = Path(__file__).resolve().parent / "presets"
+MAX_PILE_BOXES = 200  # one free body and one suction weld each; past this the scene is no pile
 
 
 def _default_ur5e_path() -> str:
@@ -101,24 +113,47 @@ class RobotConfig:
 
 @dataclass(frozen=True)
 class SuctionConfig:
-    """Seal and holding limits of the suction cup (geometry lives in assets/suction_tool.xml)."""
+    """The suction cup: its size, seal and holding limits (the tool's other geometry lives in
+    assets/suction_tool.xml; its cup, pad and bellows are scaled to `cup_diameter`)."""
 
-    # A cup lets go when the pull exceeds vacuum x sealed area: the tool's 40 mm bellows cup
-    # (assets/suction_tool.xml) at -60 kPa, a common ejector vacuum, holds
-    # 60e3 Pa x pi (0.02 m)^2 = 75 N (vendors' theoretical holding force, e.g. Schmalz or
-    # Piab tables for 40 mm cups at -0.6 bar, list the same product of pressure and area).
-    max_force: float = 75.0
+    # m, the cup's lip. 40 mm is the tool as drawn; small boxes need a smaller cup, as real
+    # cells fit one (catalog faces must be at least the cup plus 2 mm on each side)
+    cup_diameter: float = REFERENCE_CUP_DIAMETER
+    # A cup lets go when the pull exceeds vacuum x sealed area: a 40 mm bellows cup at
+    # -60 kPa, a common ejector vacuum, holds 60e3 Pa x pi (0.02 m)^2 = 75 N (vendors'
+    # theoretical holding force, e.g. Schmalz or Piab tables for 40 mm cups at -0.6 bar, list
+    # the same product of pressure and area). 0: that force scaled with the cup's area.
+    max_force: float = 0.0
     # Peel: a moment tips the cup about its lip, against that force acting at the centre:
-    # 75 N x 0.02 m = 1.5 N m; the bellows' give adds some before the lip lifts
-    max_moment: float = 2.0
+    # 75 N x 0.02 m = 1.5 N m for 40 mm; the bellows' give adds some before the lip lifts
+    # (2 N m). 0: that moment scaled with area x radius (the cup's diameter cubed).
+    max_moment: float = 0.0
     max_tilt_deg: float = 12.0  # angle between cup axis and face normal allowing a seal
     max_face_tilt_deg: float = 35.0  # a "top face" has its normal within this of world up
     touch_distance: float = 0.003  # cup face within this of the box face counts as touching
 
     def __post_init__(self) -> None:
-        _require(self.max_force > 0 and self.max_moment > 0, "suction force and moment limits must be positive")
+        _require(0.01 <= self.cup_diameter <= 0.1, f"suction.cup_diameter {self.cup_diameter} m outside [0.01, 0.1]")
+        _require(math.isfinite(self.max_force) and math.isfinite(self.max_moment)
+                 and self.max_force >= 0 and self.max_moment >= 0,
+                 "suction.max_force and suction.max_moment must be positive (0: from the cup's size)")
         _require(0 < self.max_tilt_deg < 45, f"suction max tilt {self.max_tilt_deg} deg outside (0, 45)")
         _require(0 < self.max_face_tilt_deg < 60, f"suction max face tilt {self.max_face_tilt_deg} deg outside (0, 60)")
+
+    @property
+    def scale(self) -> float:
+        """The cup's diameter relative to the 40 mm cup the tool is drawn with."""
+        return self.cup_diameter / REFERENCE_CUP_DIAMETER
+
+    @property
+    def force_limit(self) -> float:
+        """N of pull the seal holds."""
+        return self.max_force or REFERENCE_CUP_FORCE * self.scale**2
+
+    @property
+    def moment_limit(self) -> float:
+        """N m of peel moment (while pulled) the seal holds."""
+        return self.max_moment or REFERENCE_CUP_MOMENT * self.scale**3
 
 
 @dataclass(frozen=True)
@@ -187,21 +222,29 @@ class MotionConfig:
 class PileConfig:
     """The cluttered source pile: a seeded draw from the box catalog, dropped and settled."""
 
+    # `retail` (the built-in rule: edges uniform in 5 mm steps between min_edge and max_edge),
+    # a shipped catalog's name (cell/scene/catalogs/*.csv) or a CSV file (relative to the
+    # config file it is written in); see cell.scene.catalog
+    catalog: str = "retail"
     min_boxes: int = 30
     fill_ratio: float = 1.0  # pile volume >= this x packing-bin volume: enough to fill it
-    min_edge: float = 0.05
+    min_edge: float = 0.05  # the retail rule's edge range
     max_edge: float = 0.16
-    density: float = 150.0  # kg/m^3: a corrugated shipping box with light goods
+    density: float = 150.0  # kg/m^3: a corrugated shipping box with light goods (a catalog's mass_kg wins)
     friction: float = 0.5  # cardboard on cardboard
     drop_gap: float = 0.02  # m between the pile top and the lowest box of a new wave
     settle_time: float = 6.0  # s of physics at most to let the pile come to rest
 
     def __post_init__(self) -> None:
-        _require(self.min_boxes >= 1, "pile.min_boxes must be >= 1")
+        _require(1 <= self.min_boxes <= MAX_PILE_BOXES, f"pile.min_boxes {self.min_boxes} outside [1, {MAX_PILE_BOXES}]")
         _require(0.0 <= self.fill_ratio <= 3.0, f"pile.fill_ratio {self.fill_ratio} outside [0, 3]")
         _require(0.01 <= self.min_edge <= self.max_edge, "pile edges must satisfy 0.01 <= min_edge <= max_edge")
         _require(20.0 <= self.density <= 2000.0, f"pile.density {self.density} kg/m^3 outside [20, 2000]")
         _require(0.05 <= self.friction <= 2.0, f"pile.friction {self.friction} outside [0.05, 2]")
+        _require(bool(self.catalog.strip()), "pile.catalog must name a catalog or a .csv file")
+
+    def load_catalog(self) -> Catalog:
+        return load_catalog(self.catalog, self.min_edge, self.max_edge)
 
 
 @dataclass(frozen=True)
@@ -296,6 +339,7 @@ class PhysicsConfig:
 
 @dataclass(frozen=True)
 class CellConfig:
+    preset: str = ""  # the shipped preset this cell is (its TOML names itself), "" for the default cell
     bins: BinsConfig = field(default_factory=BinsConfig)
     robot: RobotConfig = field(default_factory=RobotConfig)
     suction: SuctionConfig = field(default_factory=SuctionConfig)
@@ -307,11 +351,11 @@ class CellConfig:
     episode: EpisodeConfig = field(default_factory=EpisodeConfig)  # the base `--flags` override
 
     def __post_init__(self) -> None:
-        inner = self.bins.packing.inner_size
-        _require(
-            self.pile.max_edge <= min(inner),
-            f"pile.max_edge {self.pile.max_edge} m: such a box does not fit the packing bin {inner}",
-        )
+        s = self.suction
+        check_catalog(self.pile.load_catalog(), self.bins.packing.inner_size, s.cup_diameter, self.pile.density,
+                      ARM_PAYLOAD_KG - TOOL_MASS_KG, s.force_limit)
+        _require(self.perception.picking.cup_radius_m in (PickConfig.cup_radius_m, s.cup_diameter / 2),
+                 "perception.picking.cup_radius_m follows suction.cup_diameter: set the cup there")
         half, ceiling = self.physics.scene_half_width, self.physics.scene_ceiling
         for name, cam in self.cameras.named().items():
             x, y, z = cam.pos
@@ -327,15 +371,33 @@ class CellConfig:
             )
 
     @classmethod
-    def from_toml(cls, path: str | Path) -> "CellConfig":
+    def from_toml(cls, path: str | Path, base: "CellConfig | None" = None) -> "CellConfig":
+        """`base` (default: the default cell) with the tables of the TOML file at `path` on top."""
         try:
             with open(path, "rb") as f:
                 raw = tomllib.load(f)
         except OSError as exc:
             raise InputError(f"cannot read config {path}: {exc.strerror}") from None
+        except UnicodeDecodeError:
+            raise InputError(f"config {path} is not UTF-8 text") from None
         except tomllib.TOMLDecodeError as exc:
             raise InputError(f"config {path} is not valid TOML: {exc}") from None
-        return _merge(cls(), raw, "")
+        pile = raw.get("pile")
+        if isinstance(pile, dict) and isinstance(pile.get("catalog"), str) and is_catalog_file(pile["catalog"]):
+            pile["catalog"] = str(Path(path).parent / pile["catalog"])  # a file is named relative to its config
+        return _merge(base or cls(), raw, "")
+
+    @classmethod
+    def from_preset(cls, name: str) -> "CellConfig":
+        """A shipped cell preset (cell/presets/NAME.toml) over the default cell."""
+        path = PRESET_DIR / f"{name}.toml"
+        if not path.is_file():
+            raise InputError(f"unknown cell preset {name!r} (shipped: {', '.join(preset_names())})")
+        return cls.from_toml(path)
+
+
+def preset_names() -> list[str]:
+    return sorted(p.stem for p in PRESET_DIR.glob("*.toml"))
 
 
 def _merge(default: Any, raw: Any, where: str) -> Any:

@@ -28,10 +28,10 @@ from tqdm import tqdm
 
 from cell.cameras import CameraRenderer
 from cell.config import CellConfig
-from cell.episode_config import EpisodeConfig
+from cell.episode_config import EpisodeConfig, inflated
 from cell.failures import OUTCOME_KINDS, judge_placement
 from cell.ground_truth import true_heightmap, true_utilization
-from cell.records import EpisodeRecord, Failure, Stat
+from cell.records import EpisodeRecord, Failure, Stat, provenance
 from cell.sim import Cell, Grasp, TrueBox
 from cell.support import stands, support_map
 from cell.video import EpisodeRecorder, VideoOutput, VideoSettings
@@ -49,7 +49,8 @@ RETRY_DISTANCE_M = 0.03  # a retry picks at least this far from a point that did
 CELL_TOL = 1e-6  # metres -> cells rounds up; only float noise on an exact multiple is forgiven
 # the ways an episode ends as planned; stopping because perception cannot go on
 # (unpickable, unmeasurable, no_heightmap) needs an operator, so it is no success either
-NORMAL_ENDS = ("source_empty", "no_fit", "max_items")
+# (no_stable_fit: placements fit the measured box, but the cell's support check vetoed each one)
+NORMAL_ENDS = ("source_empty", "no_fit", "no_stable_fit", "max_items")
 MAX_DETAIL = 300  # characters of perception's explanation kept in a record
 NOISE_STREAM = 0x5E45  # the sensor noise draws from its own stream of the episode seed
 
@@ -86,7 +87,6 @@ class Plan:
     target: np.ndarray  # bottom-face centre, world
     yaw: float  # of the measured long axis, world
     decision_ms: float
-    rejected: int  # choices of the policy the measured support would not have carried
 
 
 @dataclass(frozen=True)
@@ -118,7 +118,8 @@ class Episode:
                                bins.table_height + src.floor_thickness])
         self.source_grid = BinGrid(Pose(np.eye(3), src_origin), src.inner_size, bins.grid_cell)
         # the rim band perception registers each frame on is that bin's own wall
-        self.pick_config = replace(self.perception.picking, rim_wall_m=src.wall_thickness)
+        self.pick_config = replace(self.perception.picking, rim_wall_m=src.wall_thickness,
+                                   cup_radius_m=cell_config.suction.cup_diameter / 2)
         self.heightmap_config = replace(self.perception.heightmap, rim_wall_m=bins.packing.wall_thickness)
         self.bin_size = self.frame.grid
         # the first decision compiles/loads the Placement Generator's kernels: not a decision time
@@ -130,6 +131,7 @@ class Episode:
         self.recorder: EpisodeRecorder | None = None
         self.pick_load: dict[str, float] = {}  # peak cup load lifting the item in hand out of the pile
         self.lost: set[int] = set()  # boxes found in neither bin (judged after every item)
+        self.plans_rejected = 0  # the policy's choices the cell's support check vetoed, all items
 
     # ------------------------------------------------------------------ sensing
     def look(self, camera: str) -> DepthFrame:
@@ -156,15 +158,19 @@ class Episode:
             if box is None:
                 return None, None, why
             m = self.measure()
-            if m.ok:
+            if m.ok and to_cells(m.height, self.frame.cell) <= self.bin_size[2]:
                 return box, m, ""
+            # unmeasurable, or standing taller than the packing bin is deep (a long box on
+            # its end): back where it was, and another face (another box) first
+            why = f"unmeasurable: {m.reason}" if not m.ok else (
+                f"too_tall: the box stands {1000 * m.height:.0f} mm tall, the packing bin is "
+                f"{1000 * self.frame.inner_size[2]:.0f} mm deep")
             failure = self.cell.put_back(picked.point, picked.tool_yaw)
             if failure:
                 self.failures.append(Failure(len(self.items), "ik", f"put back: {failure}"))
                 return None, None, "failure"
             self.cell.park()
             failed.append(picked.face)
-            why = f"unmeasurable: {m.reason}"
         return None, None, why
 
     def pick(self, failed: list[tuple[np.ndarray, float]]) -> tuple[int | None, Picked | None, str]:
@@ -208,19 +214,20 @@ class Episode:
 
     # ------------------------------------------------------------------ planning
     def item_cells(self, m: BoxMeasurement) -> tuple[int, int, int]:
-        b, cell = self.cfg.buffer_cm / 100.0, self.frame.cell
-        return to_cells(m.length + 2 * b, cell), to_cells(m.width + 2 * b, cell), to_cells(m.height, cell)
+        b, mode, cell = self.cfg.buffer_cm, self.cfg.buffer_mode, self.frame.cell
+        return to_cells(inflated(m.length, b, mode), cell), to_cells(inflated(m.width, b, mode), cell), to_cells(m.height, cell)
 
     def plan(self, heightmap: np.ndarray, cells: tuple[int, int, int], box_cells: tuple[float, float],
-             tolerance_cells: int = 0) -> tuple[Observation, Plan | None]:
-        """The policy's choice on the measured heightmap; a choice the measured support under
-        the box itself (`box_cells`, its measured length and width in cells) would not carry
-        (`cell.support`, cells within `tolerance_cells` below carrying) is masked out and the
-        policy asked again."""
+             tolerance_cells: int = 0) -> tuple[Observation, Plan | None, int]:
+        """The policy's choice on the measured heightmap, and how many of its choices were
+        vetoed first: a choice the measured support under the box itself (`box_cells`, its
+        measured length and width in cells) would not carry (`cell.support`, cells within
+        `tolerance_cells` below carrying) is masked out and the policy asked again. No plan
+        with vetoes is `no_stable_fit`, no plan without `no_fit`."""
         t = time.perf_counter()
         obs = build_observation(heightmap, self.bin_size, cells)
         support = support_map(heightmap, self.cfg.support_erosion_cells)
-        rejected = 0
+        vetoed = 0
         while obs.action_mask.any():
             action = self.policy.select(obs)
             p = decode_action(obs, action)
@@ -229,11 +236,11 @@ class Episode:
                 decision_ms = 1000.0 * (time.perf_counter() - t)
                 c = self.frame.cell
                 target = self.frame.origin + np.array([(p.x + p.l / 2) * c, (p.y + p.w / 2) * c, p.z * c])
-                return obs, Plan(p, target, np.pi / 2 if p.rotated else 0.0, decision_ms, rejected)
+                return obs, Plan(p, target, np.pi / 2 if p.rotated else 0.0, decision_ms), vetoed
             mask = obs.action_mask.copy()
             mask.flat[action] = False
-            obs, rejected = replace(obs, action_mask=mask), rejected + 1
-        return obs, None
+            obs, vetoed = replace(obs, action_mask=mask), vetoed + 1
+        return obs, None, vetoed
 
     # ------------------------------------------------------------------ judging
     def show_status(self, item: int) -> None:
@@ -243,7 +250,8 @@ class Episode:
         uti = true_utilization(self.cell.true_boxes(), self.frame)
         kinds = ", ".join(f.kind for f in self.failures) or "none"
         self.recorder.composer.lines = (
-            f"seed {self.cfg.seed}  item {item + 1}  buffer {self.cfg.buffer_cm:g} cm  noise {self.cfg.noise}",
+            f"seed {self.cfg.seed}  item {item + 1}  buffer {self.cfg.buffer_cm:g} cm {self.cfg.buffer_mode}"
+            f"  noise {self.cfg.noise}",
             f"packed {len(self.placed)}  utilization {100 * uti:.1f}%", f"failures: {kinds}")
 
     def judge_lost(self, item: int) -> bool:
@@ -271,12 +279,14 @@ class Episode:
         planned_on = close_gaps(hm.heightmap, self.heightmap_config.close_gaps_cells, self.bin_size[2])
         cells = self.item_cells(m)
         box_cells = (m.length / self.frame.cell, m.width / self.frame.cell)
-        obs, plan = self.plan(planned_on, cells, box_cells, self.cfg.support_noisy_tolerance_cells if hm.noisy else 0)
+        obs, plan, vetoed = self.plan(planned_on, cells, box_cells,
+                                      self.cfg.support_noisy_tolerance_cells if hm.noisy else 0)
+        self.plans_rejected += vetoed
         if self.recorder is not None:
             chosen = None if plan is None else (plan.placement.x, plan.placement.y, plan.placement.l, plan.placement.w)
             self.recorder.set_plan(packing[0].depth, planned_on, self.bin_size[2], obs.ems_raw[: obs.n_ems], chosen)
         if plan is None:
-            return "no_fit"
+            return "no_stable_fit" if vetoed else "no_fit"
         before = {j: self.cell.true_box(j).pos.copy() for j in self.placed}
         # measure_box's yaw is in the cup's xy plane, whose y axis is the world's yaw - 90 deg
         grasp = Grasp(offset=np.array([m.offset[0], m.offset[1], m.height]), yaw=-m.yaw, footprint=(m.length, m.width))
@@ -307,7 +317,7 @@ class Episode:
             "max_contact_n": round(outcome.max_contact_force, 3),
             "pick_load": self.pick_load,
             "decision_ms": round(plan.decision_ms, 3),
-            "plans_rejected": plan.rejected,
+            "plans_rejected": vetoed,
             "failures": [f.kind for f in failures],
         })
         return "failure" if failures else None
@@ -316,8 +326,8 @@ class Episode:
         cfg, packed = self.cfg, self.items
         reason, _, detail = end_reason.partition(": ")
         planned_cells = sum(int(np.prod(it["cells"])) for it in packed)
-        b = cfg.buffer_cm / 100.0
-        inflated_m3 = sum((l / 1000 + 2 * b) * (w / 1000 + 2 * b) * h / 1000
+        b, mode = cfg.buffer_cm, cfg.buffer_mode
+        inflated_m3 = sum(inflated(l / 1000, b, mode) * inflated(w / 1000, b, mode) * h / 1000
                           for l, w, h in (it["measured_mm"] for it in packed))
         loss = (planned_cells * self.frame.cell**3 - inflated_m3) / float(np.prod(self.frame.inner_size))
         return EpisodeRecord(
@@ -336,7 +346,9 @@ class Episode:
             boxes_lost=sum(b.location == "elsewhere" for b in self.cell.true_boxes()),
             end_reason=reason, end_detail=detail[:MAX_DETAIL],
             decision_ms=round(float(np.mean([it["decision_ms"] for it in packed])), 3) if packed else None,
+            plans_rejected=self.plans_rejected,
             items=packed,
+            **provenance(self.cell_config, cfg, getattr(self.policy, "checkpoint_sha256", "")),
         )
 
 

@@ -13,9 +13,19 @@ from dataclasses import dataclass, fields
 
 from policy.errors import InputError
 
-# A buffer is added on every side of each box's measured footprint. Beyond a few cm it
-# costs a whole box width of space per item and stops being a safety margin.
+# Beyond a few cm a buffer costs a whole box width of space per item and stops being a
+# safety margin.
 MAX_BUFFER_CM = 5.0
+# How the buffer B inflates each measured footprint (length and width) before it is rounded
+# up to grid cells: `per_side` adds B on every side (neighbours stand 2B apart, the rule of
+# every figure before buffer modes), `gap` adds B/2 on every side (neighbours stand B apart;
+# the sum m + B is rounded up once, not each half).
+BUFFER_MODES = ("per_side", "gap")
+
+
+def inflated(length_m: float, buffer_cm: float, mode: str) -> float:
+    """A measured edge with the buffer the mode adds to it, in metres."""
+    return length_m + (2.0 if mode == "per_side" else 1.0) * buffer_cm / 100.0
 
 
 @dataclass(frozen=True)
@@ -23,6 +33,7 @@ class EpisodeConfig:
     policy: str = "gopt"
     checkpoint: str = ""  # "": the policy's shipped checkpoint
     buffer_cm: float = 0.7  # the paper's real-cell buffer
+    buffer_mode: str = "per_side"  # BUFFER_MODES
     noise: str = "nominal"  # sensing noise profile (perception.noise)
     max_items: int = 0  # 0: until the source bin is empty or nothing fits
     seed: int = 0
@@ -41,6 +52,8 @@ class EpisodeConfig:
         """InputError for values no experiment means."""
         if not (math.isfinite(self.buffer_cm) and 0.0 <= self.buffer_cm <= MAX_BUFFER_CM):
             raise InputError(f"buffer must be between 0 and {MAX_BUFFER_CM:g} cm, got {self.buffer_cm:g}")
+        if self.buffer_mode not in BUFFER_MODES:
+            raise InputError(f"buffer mode must be one of {', '.join(BUFFER_MODES)}, got {self.buffer_mode!r}")
         if self.max_items < 0:
             raise InputError(f"max items must be positive (0: no cap), got {self.max_items}")
         for f in fields(self):

@@ -70,13 +70,20 @@ class EpisodeRecord:
     heightmap_error_mm: Stat = Stat(None, None)
     wall_s: float = 0.0
     sim_s: float = 0.0
+    # what made it
+    buffer_mode: str = "per_side"  # how the buffer inflates a footprint (cell.episode_config.BUFFER_MODES)
+    checkpoint_sha256: str = ""  # of the policy's weights file as loaded ("" for a heuristic)
+    catalog: str = ""  # the box catalog the pile was drawn from
+    catalog_sha256: str = ""
+    cell_preset: str = ""  # the shipped cell preset, "default" for the default cell
     # extras
-    key: str = ""  # identity of (cell config, episode config): what a resumed sweep skips
+    key: str = ""  # identity of (cell config, episode config, weights, catalog): what a resumed sweep skips
     planned_utilization: float = 0.0  # what the plan believed it packed (measured dims)
     discretization_loss: float = 0.0  # bin fraction lost rounding inflated footprints up to cells
     boxes_lost: int = 0  # boxes that ended in neither bin (fell off the heap over the source rim, dropped)
-    # max_items | source_empty | no_fit | failure | unpickable | unmeasurable | no_heightmap | error
+    # max_items | source_empty | no_fit | no_stable_fit | failure | unpickable | unmeasurable | no_heightmap | error
     end_reason: str = ""
+    plans_rejected: int = 0  # the policy's choices the cell's support check vetoed, over all items
     end_detail: str = ""  # what perception or the cell said, for the reasons that need it
     setup_s: float = 0.0  # wall time of building the cell (scene, pile drop, IK seeds), part of wall_s
     decision_ms: float | None = None  # mean planning latency (PG + policy), host-dependent
@@ -87,13 +94,18 @@ class EpisodeRecord:
         return dataclasses.asdict(self)
 
 
-def crash_record(
-    episode: int, seed: int, policy: str, buffer_cm: float, noise: str, key: str, error: str
-) -> EpisodeRecord:
+def provenance(cell_config: Any, cfg: Any, checkpoint_sha256: str) -> dict[str, str]:
+    """What made an episode, as its record states it: buffer mode, weights, catalog, preset."""
+    catalog = cell_config.pile.load_catalog()
+    return {"buffer_mode": cfg.buffer_mode, "checkpoint_sha256": checkpoint_sha256, "catalog": catalog.name,
+            "catalog_sha256": catalog.sha256, "cell_preset": cell_config.preset or "default"}
+
+
+def crash_record(episode: int, cfg: Any, key: str, error: str, made_by: dict[str, str]) -> EpisodeRecord:
     """The record of an episode that raised: failed, with its error, so sweeps go on."""
     return EpisodeRecord(
-        episode=episode, seed=seed, policy=policy, buffer_cm=buffer_cm, noise=noise,
-        key=key, end_reason="error", error=error,
+        episode=episode, seed=cfg.seed, policy=cfg.policy, buffer_cm=cfg.buffer_cm, noise=cfg.noise,
+        key=key, end_reason="error", error=error, **made_by,
     )
 
 
@@ -150,15 +162,32 @@ def _cut_torn_tail(path: Path) -> None:
 
 
 def read_jsonl(path: str | Path) -> list[dict[str, Any]]:
-    """The complete records in `path` (none if it does not exist); a torn tail is ignored."""
+    """The complete records in `path` (none if it does not exist); a torn tail is ignored.
+
+    InputError, naming the line, for a line that is not JSON or not a record (an object with
+    a string `key`, what resume matches on); nothing is written, so the file stays as it is.
+    """
     path = Path(path)
     if not path.exists():
         return []
     try:
         lines = path.read_bytes().split(b"\n")[:-1]  # the piece after the last \n is torn
-        return [json.loads(line) for line in lines if line.strip()]
-    except (OSError, ValueError) as exc:
+    except OSError as exc:
         raise InputError(f"cannot read earlier results in {path}: {exc}") from None
+    records = []
+    for number, line in enumerate(lines, 1):
+        if not line.strip():
+            continue
+        try:
+            record = json.loads(line)
+        except ValueError as exc:  # JSONDecodeError, UnicodeDecodeError
+            raise InputError(f"cannot read earlier results in {path}, line {number}: {exc}") from None
+        if not isinstance(record, dict) or not isinstance(record.get("key"), str):
+            shown = line[:60].decode(errors="replace")
+            raise InputError(f"earlier results in {path}, line {number}: not an episode record "
+                             f"(a JSON object with a \"key\"): {shown}")
+        records.append(record)
+    return records
 
 
 def _mean(values: Sequence[float]) -> float | None:

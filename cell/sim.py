@@ -38,11 +38,11 @@ from typing import Callable
 import mujoco
 import numpy as np
 
-from cell.boxes import BoxSpec, draw_pile
 from cell.config import CellConfig
 from cell.motion import ArmIK, IKFailure, TcpPose, Trajectory, time_scale
-from cell.pile import PileDropper
-from cell.scene import SceneNames, compile_model, compose
+from cell.scene.catalog import BoxSpec
+from cell.scene.pile import PileDropper, pile_boxes
+from cell.scene.compose import SceneNames, compile_model, compose
 from cell.suction import Suction
 from policy.errors import InputError
 
@@ -170,7 +170,8 @@ class Cell:
         self.config, self.seed = config, seed
         rng = np.random.default_rng(seed)
         bins = config.bins
-        self.boxes_spec: list[BoxSpec] = draw_pile(rng, config.pile, float(np.prod(bins.packing.inner_size)))
+        self.catalog = config.pile.load_catalog()
+        self.boxes_spec: list[BoxSpec] = pile_boxes(rng, config, self.catalog)
         arena, self.names = compose(config, self.boxes_spec)
         self.model = compile_model(arena, self.names)
         self.data = mujoco.MjData(self.model)
@@ -403,8 +404,8 @@ class Cell:
             # (a wedged box loaded the cup by up to 0.6 N m per 4 ms step)
             pull_ahead, moment_ahead = pull + max(0.0, pull - last[0]), moment + max(0.0, moment - last[1])
             last[:] = pull, moment
-            if pull_ahead > mc.lift_abort_load * rating.max_force or (
-                    pull > 0 and moment_ahead > mc.lift_abort_load * rating.max_moment):
+            if pull_ahead > mc.lift_abort_load * rating.force_limit or (
+                    pull > 0 and moment_ahead > mc.lift_abort_load * rating.moment_limit):
                 loads.append((pull, moment))
             return bool(loads)
 
@@ -433,7 +434,7 @@ class Cell:
         is above where its top was (`clear`; its height is not known yet, at most `pile.max_edge`)."""
         mc = self.config.motion
         unstuck = TcpPose(start + mc.lift_distance * self._away_from_walls(start, up), yaw, -up)
-        clear_z = min(self.transfer_z["source"], max(unstuck.pos[2], start[2] + self.config.pile.max_edge + mc.slow_distance))
+        clear_z = min(self.transfer_z["source"], max(unstuck.pos[2], start[2] + self.catalog.max_edge + mc.slow_distance))
         return unstuck, TcpPose(np.array([*unstuck.pos[:2], clear_z]), yaw, -up)
 
     def _away_from_walls(self, point: np.ndarray, normal: np.ndarray) -> np.ndarray:
@@ -443,7 +444,7 @@ class Cell:
         b = self.config.bins.source
         lo = np.array(b.center_xy) - np.array(b.inner_size[:2]) / 2
         hi = lo + b.inner_size[:2]
-        near = self.config.pile.max_edge
+        near = self.catalog.max_edge
         d = np.array(normal, dtype=float)
         for k in range(2):
             if (d[k] < 0 and point[k] - lo[k] < near) or (d[k] > 0 and hi[k] - point[k] < near):
@@ -517,7 +518,7 @@ class Cell:
         if box is None:
             return None
         src = self.config.bins.source
-        keep = self.config.pile.max_edge + 0.01
+        keep = self.catalog.max_edge + 0.01
         lo = np.array(src.center_xy) - np.array(src.inner_size[:2]) / 2 + keep
         point = np.array([*np.clip(np.asarray(point[:2], dtype=float), lo, lo + np.array(src.inner_size[:2]) - 2 * keep), point[2]])
         above = TcpPose(np.array([point[0], point[1], self.transfer_z["source"]]), yaw)
@@ -719,21 +720,21 @@ class Cell:
 
     def _transfer_heights(self) -> dict[str, float]:
         """TCP height for moves into each region: carried box bottom `clearance` above rims and pile."""
-        bins, margin = self.config.bins, self.config.pile.max_edge + self.config.motion.clearance
+        bins, margin = self.config.bins, self.catalog.max_edge + self.config.motion.clearance
         rim = {name: self._rim(name) for name in ("source", "packing")}
         d = self.data
         corners = [d.xpos[b][2] + np.abs(d.xmat[b].reshape(3, 3)[2]) @ self.model.geom_size[g] for b, g in zip(self.box_bodies, self.box_geoms)]
         source = max(rim["source"], *corners) + margin
-        station = self.config.cameras.station.pos[2] + self.config.motion.station_box_gap + self.config.pile.max_edge
+        station = self.config.cameras.station.pos[2] + self.config.motion.station_box_gap + self.catalog.max_edge
         return {"source": float(source), "packing": float(rim["packing"] + margin), "station": float(station)}
 
     def _check_reach(self) -> None:
         """Every corner of the packing bin, from floor to transfer height, must be reachable."""
         frame = self.packing_bin_frame()
-        inset = self.config.pile.min_edge / 2
+        inset = self.catalog.min_edge / 2
         for corner in ((0, 0), (1, 0), (0, 1), (1, 1)):
             xy = frame.origin[:2] + inset + np.array(corner) * (frame.inner_size[:2] - 2 * inset)
-            for z in (frame.origin[2] + self.config.pile.min_edge, self.transfer_z["packing"]):
+            for z in (frame.origin[2] + self.catalog.min_edge, self.transfer_z["packing"]):
                 q = self.ik.solve(TcpPose(np.array([xy[0], xy[1], z]), 0.0), self.seeds["packing"], self.seeds["packing"])
                 if isinstance(q, IKFailure):
                     raise InputError(f"packing bin placement unreachable for the robot: {q.message()}")

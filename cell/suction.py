@@ -22,7 +22,7 @@ import mujoco
 import numpy as np
 
 from cell.config import SuctionConfig
-from cell.scene import SceneNames
+from cell.scene.compose import SceneNames
 
 
 @dataclass(frozen=True)
@@ -142,10 +142,11 @@ class Suction:
         A pressed cup (box pushed into it) does not peel; pull and peel moment break the seal.
         """
         pull, moment = self.hold_load()
-        if pull > self.config.max_force:
+        force, peel = self.config.force_limit, self.config.moment_limit
+        if pull > force:
             self.release()
-            return f"suction pull {pull:.0f} N > {self.config.max_force:.0f} N"
-        if pull > 0 and moment > self.config.max_moment:
+            return f"suction pull {pull:.0f} N > {force:.0f} N"
+        if pull > 0 and moment > peel:
             self.release()
-            return f"suction moment {moment:.2f} N m > {self.config.max_moment:.2f} N m"
+            return f"suction moment {moment:.2f} N m > {peel:.2f} N m"
         return None

@@ -27,8 +27,9 @@ from typing import Any, Callable, Iterator, Sequence
 from tqdm import tqdm
 
 from cell.episode_config import EpisodeConfig
-from cell.records import JsonlAppender, crash_record, make_out_dir, read_jsonl
+from cell.records import JsonlAppender, crash_record, make_out_dir, provenance, read_jsonl
 from policy.errors import InputError
+from policy.registry import checkpoint_sha256
 
 # `run_episode(cell_config, episode_config) -> EpisodeRecord`, or a stand-in in tests.
 EpisodeFn = Callable[[Any, EpisodeConfig], Any]
@@ -51,26 +52,38 @@ def episode_key(cell_config: Any, episode_config: EpisodeConfig) -> str:
     """Identity of an episode: equal keys mean the same episode, so resume can skip it.
 
     The cell config's own `episode` section (the base the flags overrode) is left out:
-    the episode config given here is what runs.
+    the episode config given here is what runs. The contents of the files it names count
+    too (the policy's weights, the box catalog), so a rewritten checkpoint or catalog at
+    the same path is a new episode.
     """
     cell = _plain(cell_config)
     if isinstance(cell, dict):
         cell.pop("episode", None)
-    blob = json.dumps([cell, _plain(episode_config)], sort_keys=True, default=str)
+    made_by = made_by_files(cell_config, episode_config)
+    blob = json.dumps([cell, _plain(episode_config), made_by], sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:20]
+
+
+def made_by_files(cell_config: Any, cfg: EpisodeConfig) -> dict[str, str]:
+    """The record's provenance fields for an episode before it runs (the weights' hash of
+    the file the policy will load)."""
+    return provenance(cell_config, cfg, checkpoint_sha256(cfg.policy, cfg.checkpoint or None))
 
 
 def grid_jobs(
     cell_config: Any, base: EpisodeConfig, buffers: Sequence[float], noises: Sequence[str],
-    episodes: int,
+    episodes: int, policies: Sequence[str] = (),
 ) -> list[Job]:
-    """Buffers x noises x `episodes` seeds; every (buffer, noise) gets the same seeds."""
+    """Policies x buffers x noises x `episodes` seeds; every cell of the grid gets the same
+    seeds (`policies` empty: the base config's policy alone)."""
     jobs = []
-    for noise in noises:
-        for buffer in buffers:
-            for i in range(episodes):
-                cfg = dataclasses.replace(base, buffer_cm=float(buffer), noise=noise, seed=base.seed + i)
-                jobs.append(Job(i, cfg, episode_key(cell_config, cfg)))
+    for policy in policies or (base.policy,):
+        for noise in noises:
+            for buffer in buffers:
+                for i in range(episodes):
+                    cfg = dataclasses.replace(base, policy=policy, buffer_cm=float(buffer), noise=noise,
+                                              seed=base.seed + i)
+                    jobs.append(Job(i, cfg, episode_key(cell_config, cfg)))
     return jobs
 
 
@@ -83,8 +96,7 @@ def attempt(episode_fn: EpisodeFn, cell_config: Any, job: Job) -> dict[str, Any]
     except Exception as exc:  # noqa: BLE001 - any crash is recorded, the sweep goes on
         where = traceback.extract_tb(exc.__traceback__)[-1]
         error = f"{type(exc).__name__}: {exc} ({Path(where.filename).name}:{where.lineno})"
-        c = job.config
-        record = crash_record(job.episode, c.seed, c.policy, c.buffer_cm, c.noise, job.key, error)
+        record = crash_record(job.episode, job.config, job.key, error, made_by_files(cell_config, job.config))
     return record.to_dict()
 
 

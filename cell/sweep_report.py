@@ -46,13 +46,18 @@ def _mean(values: Sequence[float]) -> float:
     return float(np.mean(values)) if len(values) else math.nan
 
 
+def group_of(record: dict[str, Any]) -> tuple[str, str, float]:
+    """The sweep row an episode belongs to: (policy, noise, buffer)."""
+    return record["policy"], record["noise"], record["buffer_cm"]
+
+
 def sweep_rows(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
-    """One row per (buffer, noise), sorted by noise then buffer."""
-    groups: dict[tuple[str, float], list[dict[str, Any]]] = {}
+    """One row per (policy, noise, buffer), sorted in that order."""
+    groups: dict[tuple[str, str, float], list[dict[str, Any]]] = {}
     for r in records:
-        groups.setdefault((r["noise"], r["buffer_cm"]), []).append(r)
+        groups.setdefault(group_of(r), []).append(r)
     rows = []
-    for (noise, buffer), rs in sorted(groups.items()):
+    for (policy, noise, buffer), rs in sorted(groups.items()):
         n = len(rs)
         ok = [r for r in rs if r["success"]]
         failed = n - len(ok)
@@ -62,7 +67,7 @@ def sweep_rows(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
         placement = [r["placement_error_mm"]["mean"] for r in rs if r["placement_error_mm"]["mean"] is not None]
         placement_max = [r["placement_error_mm"]["max"] for r in rs if r["placement_error_mm"]["max"] is not None]
         row: dict[str, Any] = {
-            "buffer_cm": buffer, "noise": noise, "episodes": n, "successes": len(ok),
+            "policy": policy, "buffer_cm": buffer, "noise": noise, "episodes": n, "successes": len(ok),
             "success_rate": len(ok) / n, "failure_rate": failed / n,
             "failure_rate_ci_lo": fail_lo, "failure_rate_ci_hi": fail_hi,
             "utilization_mean": _mean([r["utilization"] for r in rs]),
@@ -71,6 +76,7 @@ def sweep_rows(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
             "items_packed_mean": _mean([r["items_packed"] for r in rs]),
             "placement_error_mm_mean": _mean(placement),
             "placement_error_mm_max": max(placement_max) if placement_max else math.nan,
+            "plans_rejected": sum(r.get("plans_rejected", 0) for r in rs),
             "crashed": sum(1 for r in rs if r.get("error")),
         }
         for kind in FAILURE_KINDS:
@@ -94,29 +100,32 @@ def write_csv(rows: Sequence[dict[str, Any]], path: str | Path) -> None:
 
 
 def write_plot(rows: Sequence[dict[str, Any]], path: str | Path) -> None:
-    """Left: utilization of successful episodes; right: failure rate; one line per noise."""
+    """Left: utilization of successful episodes; right: failure rate; one line per noise
+    profile (and policy, where the sweep has several)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, (ax_u, ax_f) = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
-    for noise in sorted({r["noise"] for r in rows}):
-        rs = sorted((r for r in rows if r["noise"] == noise), key=lambda r: r["buffer_cm"])
+    policies = sorted({r["policy"] for r in rows})
+    for policy, noise in sorted({(r["policy"], r["noise"]) for r in rows}):
+        rs = sorted((r for r in rows if (r["policy"], r["noise"]) == (policy, noise)), key=lambda r: r["buffer_cm"])
         b = [r["buffer_cm"] for r in rs]
-        line, = ax_u.plot(b, [100 * r["utilization_success_mean"] for r in rs], "o-", label=noise)
+        label = noise if len(policies) == 1 else f"{policy}, {noise}"
+        line, = ax_u.plot(b, [100 * r["utilization_success_mean"] for r in rs], "o-", label=label)
         ax_u.fill_between(b, [100 * r["utilization_success_ci_lo"] for r in rs],
                           [100 * r["utilization_success_ci_hi"] for r in rs], color=line.get_color(), alpha=0.2)
-        ax_f.plot(b, [100 * r["failure_rate"] for r in rs], "o-", color=line.get_color(), label=noise)
+        ax_f.plot(b, [100 * r["failure_rate"] for r in rs], "o-", color=line.get_color(), label=label)
         ax_f.fill_between(b, [100 * r["failure_rate_ci_lo"] for r in rs],
                           [100 * r["failure_rate_ci_hi"] for r in rs], color=line.get_color(), alpha=0.2)
-    ax_u.set(xlabel="buffer per side (cm)", ylabel="utilization, successful episodes (%)",
-             title="Utilization (95% bootstrap CI)")
-    ax_f.set(xlabel="buffer per side (cm)", ylabel="failed episodes (%)", ylim=(-2, 102),
-             title="Failure rate (95% Wilson CI)")
+    modes = sorted({r.get("buffer_mode", "per_side") for r in rows})
+    xlabel = "buffer (cm, " + " / ".join("per side" if m == "per_side" else "gap between boxes" for m in modes) + ")"
+    ax_u.set(xlabel=xlabel, ylabel="utilization, successful episodes (%)", title="Utilization (95% bootstrap CI)")
+    ax_f.set(xlabel=xlabel, ylabel="failed episodes (%)", ylim=(-2, 102), title="Failure rate (95% Wilson CI)")
     for ax in (ax_u, ax_f):
         ax.grid(alpha=0.3)
-        ax.legend(title="noise")
+        ax.legend(title="noise" if len(policies) == 1 else "policy, noise")
     with atomic_output(path) as tmp:
         fig.savefig(tmp, dpi=120)
     plt.close(fig)
@@ -170,33 +179,34 @@ def _count_labels(labels: list[str]) -> str:
 
 def markdown_table(rows: Sequence[dict[str, Any]], records: Sequence[dict[str, Any]]) -> str:
     """The README's sweep table: one line per row of `sweep_rows(records)`."""
-    ends: dict[tuple[str, float], dict[str, list[str]]] = {}
+    ends: dict[tuple[str, str, float], dict[str, list[str]]] = {}
     for r in records:
         end = episode_end(r)
         if end is not None:
-            ends.setdefault((r["noise"], r["buffer_cm"]), {}).setdefault(end[0], []).append(end[1])
+            ends.setdefault(group_of(r), {}).setdefault(end[0], []).append(end[1])
 
     def pct(v: float) -> str:
         return "-" if math.isnan(v) else f"{100 * v:.1f}%"
 
     lines = [
-        "| noise | buffer cm | successes | utilization, successful (95% CI) | all episodes | items "
-        "| episodes ended by a placement failure (its first kind) | pick-side ends | placement error mm mean / max |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| policy | noise | buffer cm | successes | utilization, successful (95% CI) | all episodes | items "
+        "| episodes ended by a placement failure (its first kind) | pick-side ends | placement error mm mean / max "
+        "| plans rejected |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for row in sorted(rows, key=lambda r: (r["noise"] != "nominal", r["noise"], r["buffer_cm"])):
-        side = ends.get((row["noise"], row["buffer_cm"]), {})
+    for row in sorted(rows, key=lambda r: (r["policy"], r["noise"] != "nominal", r["noise"], r["buffer_cm"])):
+        side = ends.get((row["policy"], row["noise"], row["buffer_cm"]), {})
         placement = side.get(PLACEMENT, [])
         ci = row["utilization_success_ci_lo"], row["utilization_success_ci_hi"]
         uti = pct(row["utilization_success_mean"])
         if not math.isnan(ci[0]):
             uti += f" ({100 * ci[0]:.1f}-{100 * ci[1]:.1f})"
         lines.append(
-            f"| {row['noise']} | {row['buffer_cm']:g} | {row['successes']}/{row['episodes']} | {uti} "
+            f"| {row['policy']} | {row['noise']} | {row['buffer_cm']:g} | {row['successes']}/{row['episodes']} | {uti} "
             f"| {pct(row['utilization_mean'])} | {row['items_packed_mean']:.1f} "
             f"| {len(placement)}{f' ({_count_labels(placement)})' if placement else ''} "
             f"| {_count_labels(side.get(PICK_SIDE, [])) or 0} "
-            f"| {row['placement_error_mm_mean']:.2f} / {row['placement_error_mm_max']:.1f} |"
+            f"| {row['placement_error_mm_mean']:.2f} / {row['placement_error_mm_max']:.1f} | {row['plans_rejected']} |"
         )
     return "\n".join(lines) + "\n"
 

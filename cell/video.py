@@ -253,9 +253,9 @@ def bench_video(args: Any) -> dict[str, Any]:
 
     import mujoco
 
-    from cell.boxes import draw_pile
     from cell.config import CellConfig
-    from cell.scene import compile_model, compose
+    from cell.scene.pile import pile_boxes
+    from cell.scene.compose import compile_model, compose
 
     frames = int(getattr(args, "frames", 0) or 90)
     settings = VideoSettings(width=640, height=480)
@@ -265,7 +265,7 @@ def bench_video(args: Any) -> dict[str, Any]:
     try:
         config = CellConfig()
         rng = np.random.default_rng(0)
-        arena, names = compose(config, draw_pile(rng, config.pile, float(np.prod(config.bins.packing.inner_size))))
+        arena, names = compose(config, pile_boxes(rng, config, config.pile.load_catalog()))
         model = compile_model(arena, names)
         data = mujoco.MjData(model)
         mujoco.mj_forward(model, data)

@@ -73,7 +73,8 @@ def build_network(network: Any, source: Path) -> GOPTNetwork:
 
 
 def load_weights(net: GOPTNetwork, tensors: dict[str, torch.Tensor], source: Path) -> None:
-    """Copy `tensors` into `net`; InputError unless names and shapes match exactly."""
+    """Copy `tensors` into `net`; InputError unless names and shapes match exactly and every
+    weight is finite."""
     expected = net.state_dict()
     missing = sorted(set(expected) - set(tensors))
     unexpected = sorted(set(tensors) - set(expected))
@@ -88,6 +89,8 @@ def load_weights(net: GOPTNetwork, tensors: dict[str, torch.Tensor], source: Pat
             raise InputError(
                 f"checkpoint {source}: {name} has shape {tuple(t.shape)}, network expects {tuple(expected[name].shape)}"
             )
+        if t.is_floating_point() and not torch.isfinite(t).all():  # a diverged run's weights: NaN actions
+            raise InputError(f"checkpoint {source}: {name} holds NaN or infinite weights")
     net.load_state_dict(tensors)
 
 

@@ -22,6 +22,21 @@ from policy.files import atomic_write
 DEFAULT_DATASET = Path(__file__).parent / "data" / "rs10_test.npz"
 REQUIRED_KEYS = ("bin_size", "items")
 
+# Upper bounds the CLI checks before allocating, generous over every real use.
+# A bin side of at most 1000 cells (10x Bin-100, 12x the cell's 80 x 52 x 30 grid): a
+# heightmap is L x W int32, 4 MB at 1000 x 1000, so `bench env`'s 64 bins hold 256 MB, and
+# the Placement Generator's int64 work arrays (a few entries per pair of distinct x and y
+# edges) stay in the hundreds of MB; 40000 x 40000 would ask for 6.4 GB per heightmap.
+MAX_BIN_SIDE = 1000
+MAX_BIN_SCALE = MAX_BIN_SIDE // 10  # Bin-10 S is a (10 S)^3 bin: Bin-100 is S = 10
+MAX_ITEM_SCALE = MAX_BIN_SIDE  # an item's side is at least K, and must fit a bin side
+# A test file of at most 20 M items: sampling holds about 20 bytes per item (int64 draws
+# and the int32 sizes), 400 MB; the shipped files hold 150 k (1000 x 150) and 300 k.
+MAX_INSTANCES = 1_000_000
+MAX_LENGTH = 100_000
+MAX_ITEMS = 20_000_000
+MAX_FILE_SIDE = int(np.iinfo(np.int16).max)  # the file stores sizes as int16 (SPEC §2)
+
 
 def rs_item_types(scale: int = 1) -> np.ndarray:
     """The RS item types {1..5}^3 times `scale` (125, 3), in lexicographic order."""
@@ -152,7 +167,7 @@ def sample_rs_dataset(
 
 def save_dataset(path: str | Path, dataset: Dataset, seed: int) -> None:
     """Write `dataset` in the SPEC §2 format (int16 sizes), atomically."""
-    if max(dataset.bin_size) > np.iinfo(np.int16).max:
+    if max(dataset.bin_size) > MAX_FILE_SIDE:
         raise InputError(f"bin size {dataset.bin_size} does not fit the format's int16")
 
     def write(tmp: Path) -> None:

@@ -25,20 +25,23 @@ import torch
 
 from policy.checkpoint import load_policy_checkpoint
 from policy.errors import InputError
+from policy.files import sha256_file
 from policy.network import GOPTNetwork
 from policy.observation import NORMALIZATIONS, Observation, item_rows, normalization_scales, reindex_action
+from policy.registry import DEFAULT_CHECKPOINTS
 
-DEFAULT_CHECKPOINT = Path(__file__).parent / "checkpoints" / "gopt_rs10.safetensors"
+DEFAULT_CHECKPOINT = DEFAULT_CHECKPOINTS["gopt"]
 
 
 class GOPTPolicy:
     name = "gopt"
 
-    def __init__(self, net: GOPTNetwork, normalization: str = "per_axis"):
+    def __init__(self, net: GOPTNetwork, normalization: str = "per_axis", checkpoint_sha256: str = ""):
         if normalization not in NORMALIZATIONS:
             raise InputError(f"checkpoint normalization {normalization!r} is not one of {NORMALIZATIONS}")
         self.net = net.eval()
         self.normalization = normalization
+        self.checkpoint_sha256 = checkpoint_sha256  # of the weights file it was loaded from
         self.inference = frozen_trace(self.net)
 
     def logits(self, obs: Observation) -> torch.Tensor:
@@ -100,4 +103,4 @@ def _file_version(path: Path) -> tuple[int, int, int] | None:
 @functools.lru_cache(maxsize=4)
 def _load_version(path: Path, *version) -> GOPTPolicy:
     net, meta = load_policy_checkpoint(path)
-    return GOPTPolicy(net, (meta.get("env") or {}).get("normalization", "per_axis"))
+    return GOPTPolicy(net, (meta.get("env") or {}).get("normalization", "per_axis"), sha256_file(path))

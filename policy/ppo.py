@@ -17,6 +17,7 @@ hardware has bf16 arithmetic (`native_bf16`); elsewhere the run uses fp32 and sa
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import asdict, dataclass, field, fields
 
@@ -30,6 +31,9 @@ from policy.observation import N_EMS, reindex_action
 
 PAD_MULTIPLE = 8  # batches are padded to a multiple of this many EMSs: oneDNN then meets few matrix shapes
 OBS_KEYS = ("ems", "ems_mask", "item", "action_mask", "n_ems")
+# Adam's step size: at most 1 (the paper's is 7e-5); 0 is allowed here, it freezes the weights
+# (`gopt-cell train --learning-rate` asks for more than 0)
+MAX_LEARNING_RATE = 1.0
 
 
 @dataclass(frozen=True)
@@ -55,6 +59,26 @@ class PPOConfig:
     bf16_rollout: bool = False  # bf16 autocast for rollout inference
     bf16_update: bool = False  # bf16 autocast for the update's forward and backward (fp32 weights, Adam)
     rollout_chunks: int = 1  # rollout forward passes per step, envs grouped by EMS count
+
+    def __post_init__(self) -> None:
+        """InputError for a value of another kind than the field's default (a config file's
+        "abc" for a number, 1 for a switch) or a learning rate outside [0, MAX_LEARNING_RATE];
+        an int given for a float field is stored as a float."""
+        for f in fields(self):
+            value = getattr(self, f.name)
+            number = isinstance(value, (int, float)) and not isinstance(value, bool)
+            if isinstance(f.default, bool):
+                ok, kind = isinstance(value, bool), "true or false"
+            elif isinstance(f.default, int):
+                ok, kind = number and isinstance(value, int), "an integer"
+            else:
+                ok, kind = number and math.isfinite(value), "a finite number"
+                if ok:
+                    object.__setattr__(self, f.name, float(value))
+            if not ok:
+                raise InputError(f"[ppo] {f.name} must be {kind}, got {value!r}")
+        if not 0 <= self.learning_rate <= MAX_LEARNING_RATE:
+            raise InputError(f"[ppo] learning_rate must be in [0, {MAX_LEARNING_RATE:g}], got {self.learning_rate!r}")
 
     @property
     def batch_size(self) -> int:

@@ -8,9 +8,11 @@ lazily, so evaluating a heuristic never loads torch.
 from __future__ import annotations
 
 import importlib
+from pathlib import Path
 from typing import Callable, Protocol
 
 from policy.errors import InputError
+from policy.files import sha256_file
 from policy.heuristics import HEURISTICS, HeuristicPolicy, RandomPolicy
 from policy.observation import Observation
 
@@ -51,6 +53,20 @@ _FACTORIES["random"] = _no_checkpoint("random", RandomPolicy)
 _FACTORIES["gopt"] = lazy("policy.gopt_agent", "load_policy")
 
 POLICY_NAMES: tuple[str, ...] = tuple(_FACTORIES)
+# the weights a learned policy loads when it is given no checkpoint
+DEFAULT_CHECKPOINTS: dict[str, Path] = {"gopt": Path(__file__).parent / "checkpoints" / "gopt_rs10.safetensors"}
+
+
+def checkpoint_sha256(name: str, checkpoint: str | None = None) -> str:
+    """sha256 of the weights file policy `name` loads ("" for a policy without weights, or a
+    file that cannot be read: loading it then says why)."""
+    path = Path(checkpoint) if checkpoint else DEFAULT_CHECKPOINTS.get(name)
+    if path is None:
+        return ""
+    try:
+        return sha256_file(path)
+    except OSError:
+        return ""
 
 
 def make_policy(name: str, checkpoint: str | None = None) -> Policy:

@@ -7,8 +7,9 @@ record exactly); seed 13 raises, to prove a crash is recorded and does not stop 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
+from cell.config import PileConfig
 from cell.episode_config import EpisodeConfig
 from cell.records import EpisodeRecord, Failure, Stat
 
@@ -19,6 +20,8 @@ CRASH_SEED = 13
 class StandInCell:
     name: str = "stand-in"
     sleep_s: float = 0.0
+    preset: str = ""
+    pile: PileConfig = field(default_factory=PileConfig)  # the catalog its records name
 
 
 def standin_episode(cell: StandInCell, cfg: EpisodeConfig) -> EpisodeRecord:

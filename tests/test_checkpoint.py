@@ -209,6 +209,8 @@ TINY_TOML = (
     "seed = 5\n[ppo]\nnum_envs = 8\nnum_steps = 4\nminibatch_size = 16\n"
     "[env]\nbin_size = [5, 5, 5]\n[network]\nembed_dim = 32\nn_blocks = 1\n"
 )
+# lr 0 keeps the weights as they started; only a config file may say so (--learning-rate must be above 0)
+FROZEN_TOML = TINY_TOML.replace("[ppo]\n", "[ppo]\nlearning_rate = 0\n")
 
 
 def test_train_cli_with_config_file_writes_run_and_best(tmp_path, capsys):
@@ -261,13 +263,13 @@ def test_train_init_from_starts_with_the_checkpoint_weights(tmp_path, capsys):
     """--init-from: the new run's first weights are the checkpoint's; its records say where
     they came from (also after a resume); a checkpoint of another shape exits 2."""
     config = tmp_path / "tiny.toml"
-    config.write_text(TINY_TOML)
+    config.write_text(FROZEN_TOML)
     torch.manual_seed(9)
     start = GOPTNetwork(NetworkConfig(embed_dim=32, n_blocks=1))
     save_policy(tmp_path / "start.safetensors", start, {"env_steps": 777})
     out = tmp_path / "run"
     args = ["train", "--config", str(config), "--out", str(out), "--eval-every", "0", "--checkpoint-every", "32",
-            "--learning-rate", "0", "--no-progress", "--init-from", str(tmp_path / "start.safetensors")]
+            "--no-progress", "--init-from", str(tmp_path / "start.safetensors")]
     assert main([*args, "--total-steps", "32"]) == 0
     trained, meta = load_policy_checkpoint(out / "latest.safetensors")
     assert weights_equal(start, trained)  # lr 0: the weights are still the checkpoint's
@@ -287,13 +289,13 @@ def test_train_init_from_widens_a_narrower_checkpoint(tmp_path, capsys):
     """--init-from a checkpoint with narrower transformer MLPs: the run starts from the
     same function (lr 0 keeps it); the other way round exits 2."""
     wide_toml = tmp_path / "wide.toml"
-    wide_toml.write_text(TINY_TOML + "ffn_expansion = 2\n")
+    wide_toml.write_text(FROZEN_TOML + "ffn_expansion = 2\n")
     torch.manual_seed(9)
     start = GOPTNetwork(NetworkConfig(embed_dim=32, n_blocks=1)).eval()
     save_policy(tmp_path / "start.safetensors", start, {"env_steps": 777})
     out = tmp_path / "run"
     assert main(["train", "--config", str(wide_toml), "--out", str(out), "--eval-every", "0", "--checkpoint-every", "32",
-                 "--learning-rate", "0", "--no-progress", "--total-steps", "32",
+                 "--no-progress", "--total-steps", "32",
                  "--init-from", str(tmp_path / "start.safetensors")]) == 0
     trained, meta = load_policy_checkpoint(out / "latest.safetensors")
     assert trained.config.ffn_expansion == 2 and meta["init_from"]["env_steps"] == 777

@@ -7,7 +7,7 @@ import pytest
 
 from cell.config import BinConfig, BinsConfig, CellConfig, MotionConfig
 from cell.motion import ArmIK, IKFailure, TcpPose, time_scale
-from cell.scene import compile_model, compose
+from cell.scene.compose import compile_model, compose
 from cell.sim import Cell, _avoid_pairs
 from policy.errors import InputError
 

@@ -73,8 +73,8 @@ def test_lift_out_of_the_pile_is_guarded_by_the_cup_load(abort_load):
     outcome = cell.pick(box.index, box.top_center, box.yaw, box.up)
     if abort_load == CellConfig().motion.lift_abort_load:
         assert outcome.ok and cell.held == box.index, outcome
-        assert 0 < outcome.max_pull <= abort_load * cfg.suction.max_force
-        assert outcome.max_moment <= abort_load * cfg.suction.max_moment
+        assert 0 < outcome.max_pull <= abort_load * cfg.suction.force_limit
+        assert outcome.max_moment <= abort_load * cfg.suction.moment_limit
         assert cell.true_box(box.index).bottom_center[2] > box.top_center[2]  # out of its nest
     else:
         assert outcome.failure == "stuck" and "put back" in outcome.detail and cell.held is None, outcome

@@ -112,7 +112,7 @@ def test_sweep_rows_csv_and_plot(tmp_path):
     write_csv(rows, tmp_path / "sweep.csv")
     write_plot(rows, tmp_path / "sweep.png")
     lines = (tmp_path / "sweep.csv").read_text().splitlines()
-    assert len(lines) == 5 and lines[0].startswith("buffer_cm,noise,episodes,")
+    assert len(lines) == 5 and lines[0].startswith("policy,buffer_cm,noise,episodes,")
     assert (tmp_path / "sweep.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["sweep.csv", "sweep.png"]
 
@@ -158,10 +158,10 @@ def test_markdown_table_counts_each_end_once_per_episode():
         _record(0, noise="nominal", buffer=0.0, uti=0.6, placement=(1.0, 4.04)),
     ]
     lines = markdown_table(sweep_rows(records), records).splitlines()
-    assert len(lines) == 4 and lines[0].startswith("| noise | buffer cm | successes")
-    assert lines[2] == "| nominal | 0 | 1/1 | 60.0% (60.0-60.0) | 60.0% | 10.0 | 0 | 0 | 2.52 / 4.0 |"
-    assert lines[3] == ("| high | 0 | 1/5 | 50.0% (50.0-50.0) | 58.0% | 10.0 | 3 (wall collision x2, toppled) "
-                        "| unpickable | 2.00 / 3.0 |")
+    assert len(lines) == 4 and lines[0].startswith("| policy | noise | buffer cm | successes")
+    assert lines[2] == "| bestfit | nominal | 0 | 1/1 | 60.0% (60.0-60.0) | 60.0% | 10.0 | 0 | 0 | 2.52 / 4.0 | 0 |"
+    assert lines[3] == ("| bestfit | high | 0 | 1/5 | 50.0% (50.0-50.0) | 58.0% | 10.0 | 3 (wall collision x2, toppled) "
+                        "| unpickable | 2.00 / 3.0 | 0 |")
 
 
 def test_intervals_do_not_depend_on_the_order_records_arrive_in():

@@ -8,7 +8,7 @@ import pytest
 
 from cell.config import CameraConfig, CamerasConfig, CellConfig, PhysicsConfig, PileConfig, RobotConfig
 from cell.ideal import FlatPacker
-from cell.scene import compile_model, compose
+from cell.scene.compose import compile_model, compose
 from cell.sim import Cell
 from policy.errors import InputError
 
@@ -38,7 +38,7 @@ def test_toml_overrides_and_rejects(tmp_path):
 
 
 def test_bad_input_is_input_error(tmp_path):
-    with pytest.raises(InputError, match="does not fit"):
+    with pytest.raises(InputError, match="fits the packing bin .* in no orientation"):
         CellConfig(pile=PileConfig(max_edge=0.4))
     with pytest.raises(InputError, match="outside the scene"):
         CellConfig(cameras=dataclasses.replace(CamerasConfig(), packing=CameraConfig(pos=(0, -0.55, 9.0), target=(0, -0.55, 0.6))))

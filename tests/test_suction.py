@@ -58,8 +58,10 @@ def test_pick_carries_the_box_rigidly_and_release_lets_go(cell):
 
 
 def test_payload_limit_drops_the_box():
-    cfg = dataclasses.replace(CellConfig(), suction=dataclasses.replace(SuctionConfig(), max_force=0.5))
-    cell = Cell(cfg, seed=0)
+    """A cup that holds 0.5 N (set on the cup itself: a config says no to such a cup for
+    this catalog before anything is built) lets the box go as soon as it carries it."""
+    cell = Cell(CellConfig(), seed=0)
+    cell.suction.config = dataclasses.replace(SuctionConfig(), max_force=0.5)
     box = cell.true_pick_candidates()[0]
     out = cell.pick(box.index, box.top_center, box.yaw, box.up)
     assert not out.ok and out.failure == "drop" and "pull" in out.detail

@@ -29,7 +29,8 @@ def test_tiny_sweep_writes_jsonl_csv_png_md_and_a_rerun_skips_everything(tmp_pat
     assert [(r["buffer_cm"], r["noise"], r["episodes"]) for r in rows] == [("0", "none", "1"), ("0.7", "none", "1")]
     assert (out / "sweep.png").stat().st_size > 10_000
     table = (out / "sweep.md").read_text().splitlines()
-    assert len(table) == 4 and [line.split(" | ")[:2] for line in table[2:]] == [["| none", "0"], ["| none", "0.7"]]
+    assert len(table) == 4 and [line.split(" | ")[:3] for line in table[2:]] == [["| bestfit", "none", "0"],
+                                                                                  ["| bestfit", "none", "0.7"]]
     # the buffer shows in the plan: 7 mm more on every side is 2 cells more per footprint axis
     cells = {r["buffer_cm"]: r["items"][0]["cells"] for r in records}
     assert [b - a for a, b in zip(cells[0.0][:2], cells[0.7][:2])] in ([2, 2], [1, 2], [2, 1])

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import argparse
 
-from cell.cli import seed_arg
-from policy.dataset import sample_rs_dataset, save_dataset
+from cell.cli import int_at_most, seed_arg
+from policy.dataset import MAX_FILE_SIDE, MAX_INSTANCES, MAX_ITEMS, MAX_LENGTH, sample_rs_dataset, save_dataset
 from policy.errors import InputError
 
 HELP = "write a fixed RS test file of item sequences from a seed"
@@ -21,13 +21,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, help="the .npz to write (replaced atomically)")
     parser.add_argument("--bin-size", type=int, nargs=3, default=(10, 10, 10), metavar=("L", "W", "H"),
                         help="the bin, in grid cells (default 10 10 10)")
-    parser.add_argument("--item-scale", type=int, default=1, help="item types {1..5}^3 times K (default 1)")
-    parser.add_argument("--instances", type=int, default=1000, help="number of sequences (default 1000)")
-    parser.add_argument("--length", type=int, default=150, help="items per sequence (default 150)")
+    parser.add_argument("--item-scale", type=int_at_most(MAX_FILE_SIDE), default=1,
+                        help="item types {1..5}^3 times K (default 1)")
+    parser.add_argument("--instances", type=int_at_most(MAX_INSTANCES), default=1000,
+                        help=f"number of sequences, at most {MAX_INSTANCES} (default 1000)")
+    parser.add_argument("--length", type=int_at_most(MAX_LENGTH), default=150,
+                        help=f"items per sequence, at most {MAX_LENGTH} (default 150)")
     parser.add_argument("--seed", type=seed_arg, default=7, help="numpy default_rng seed (default 7, the shipped file's)")
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.instances * args.length > MAX_ITEMS:  # each flag within its range, the file not
+        raise InputError(f"--instances {args.instances} x --length {args.length} is "
+                         f"{args.instances * args.length} items; at most {MAX_ITEMS} are allowed")
     dataset = sample_rs_dataset(args.instances, args.length, args.seed, args.bin_size, args.item_scale)
     try:
         save_dataset(args.out, dataset, args.seed)

@@ -13,52 +13,82 @@ from pathlib import Path
 from typing import Any
 
 from cell.cli import seed_arg
-from cell.config import CellConfig
-from cell.episode_config import EpisodeConfig
+from cell.config import CellConfig, preset_names
+from cell.episode_config import BUFFER_MODES, EpisodeConfig
+from cell.scene.catalog import catalog_names
 from cell.records import check_out_dir
 from cell.video import VideoSettings
 from policy.errors import InputError
 
 
+def add_cell_arguments(parser: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
+    """Flags that choose the cell: a preset, a config file over it, the box catalog."""
+    parser.add_argument("--cell", metavar="PRESET",
+                        help=f"cell preset to start from: {', '.join(preset_names())} (default: the default cell)")
+    parser.add_argument("--config", metavar="FILE.toml", help="cell configuration over the preset (every parameter)")
+    parser.add_argument("--catalog", metavar="NAME|FILE.csv",
+                        help=f"box catalog of the pile: {', '.join(catalog_names())} or a CSV file (default: the config's)")
+    parser.add_argument("--buffer-mode", choices=BUFFER_MODES,
+                        help="per_side: the buffer on every side of a box; gap: neighbours stand the buffer apart "
+                             "(default: the config's, per_side)")
+
+
 def add_episode_arguments(parser: argparse.ArgumentParser, grid: bool = False) -> None:
-    """Flags for one episode's settings; `grid` (sweep) takes lists of buffers and noises."""
-    parser.add_argument("--config", metavar="FILE.toml", help="cell configuration (every parameter)")
+    """Flags for one episode's settings; `grid` (sweep) takes lists of buffers, noises and policies."""
+    add_cell_arguments(parser)
     parser.add_argument("--seed", type=seed_arg, help="seed of the first episode (default 0)")
     parser.add_argument("--policy", help="packing policy: gopt (default) or a heuristic name")
     parser.add_argument("--checkpoint", metavar="FILE", help="policy weights (default: the shipped ones)")
     parser.add_argument("--max-items", type=int, metavar="K", help="stop after K items (default: no cap)")
     if not grid:
-        parser.add_argument("--buffer-cm", type=float, metavar="B",
-                            help="buffer on every side of a box, cm (default 0.7)")
+        parser.add_argument("--buffer-cm", type=float, metavar="B", help="buffer around each box, cm (default 0.7)")
         parser.add_argument("--noise", help="sensing noise profile: none, nominal (default) or high")
     parser.add_argument("--json", action="store_true", help="print the result as one JSON line at the end")
 
 
+# the video flags' dests; their defaults are None, so `run` can tell which were given
+VIDEO_FLAGS = {"fps": "--fps", "size": "--size", "video_speed": "--video-speed"}
+
+
 def add_video_arguments(parser: argparse.ArgumentParser) -> None:
     d = VideoSettings()
-    parser.add_argument("--fps", type=float, default=d.fps, help=f"video frame rate (default {d.fps:g})")
-    parser.add_argument("--size", type=int, nargs=2, default=(d.width, d.height), metavar=("W", "H"),
+    parser.add_argument("--fps", type=float, help=f"video frame rate (default {d.fps:g})")
+    parser.add_argument("--size", type=int, nargs=2, metavar=("W", "H"),
                         help=f"video size in pixels (default {d.width} {d.height})")
-    parser.add_argument("--video-speed", type=float, default=d.speed,
+    parser.add_argument("--video-speed", type=float,
                         help=f"simulated seconds per video second (default {d.speed:g})")
 
 
 def video_settings(args: argparse.Namespace) -> VideoSettings:
-    return VideoSettings(fps=args.fps, width=args.size[0], height=args.size[1], speed=args.video_speed)
+    """The video flags given over `VideoSettings`' defaults (checked there)."""
+    d = VideoSettings()
+    width, height = args.size if args.size is not None else (d.width, d.height)
+    return VideoSettings(fps=d.fps if args.fps is None else args.fps, width=width, height=height,
+                         speed=d.speed if args.video_speed is None else args.video_speed)
+
+
+def video_flags_given(args: argparse.Namespace) -> list[str]:
+    """The video flags on the command line (what `run` without --video ignores)."""
+    return [flag for dest, flag in VIDEO_FLAGS.items() if getattr(args, dest, None) is not None]
 
 
 def load_cell_config(args: argparse.Namespace) -> CellConfig:
-    return CellConfig.from_toml(args.config) if args.config else CellConfig()
+    """The preset (`--cell`), the config file over it, then `--catalog` over both."""
+    cell = getattr(args, "cell", None)
+    config = CellConfig.from_preset(cell) if cell else CellConfig()
+    if getattr(args, "config", None):
+        config = CellConfig.from_toml(args.config, base=config)
+    catalog = getattr(args, "catalog", None)
+    if catalog is not None:  # the pile's catalog checked against this cell's bin and cup
+        config = dataclasses.replace(config, pile=dataclasses.replace(config.pile, catalog=catalog))
+    return config
 
 
 def episode_config(args: argparse.Namespace, cell_config: CellConfig) -> EpisodeConfig:
     """The base episode config: config file values overridden by the flags given."""
     base = cell_config.episode
-    flags: dict[str, Any] = {
-        "seed": args.seed, "policy": args.policy, "checkpoint": args.checkpoint,
-        "max_items": args.max_items,
-        "buffer_cm": getattr(args, "buffer_cm", None), "noise": getattr(args, "noise", None),
-    }
+    names = ("seed", "policy", "checkpoint", "max_items", "buffer_cm", "buffer_mode", "noise")
+    flags: dict[str, Any] = {name: getattr(args, name, None) for name in names}
     return dataclasses.replace(base, **{k: v for k, v in flags.items() if v is not None})
 
 

@@ -11,7 +11,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from policy.dataset import DEFAULT_DATASET, Dataset, load_dataset
+from cell.cli import int_at_most
+from policy.dataset import DEFAULT_DATASET, MAX_BIN_SCALE, MAX_BIN_SIDE, MAX_ITEM_SCALE, Dataset, load_dataset
 from policy.errors import InputError
 from policy.evaluate import evaluate
 from policy.registry import POLICY_NAMES, make_policy
@@ -24,10 +25,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--checkpoint", default=None, help="checkpoint file for a learned policy")
     parser.add_argument("--dataset", default=str(DEFAULT_DATASET), help="dataset .npz (default: shipped rs10_test)")
     size = parser.add_mutually_exclusive_group()
-    size.add_argument("--bin-scale", type=int, default=1, help="multiply the bin and every item by S (Bin-10 S)")
-    size.add_argument("--bin-size", type=int, nargs=3, metavar=("L", "W", "H"),
-                      help="another bin; items scaled by --item-scale (the real cell: 80 52 30 --item-scale 3)")
-    parser.add_argument("--item-scale", type=int, default=None, help="with --bin-size: multiply every item by K")
+    size.add_argument("--bin-scale", type=int_at_most(MAX_BIN_SCALE), default=1,
+                      help=f"multiply the bin and every item by S (Bin-10 S), at most {MAX_BIN_SCALE}")
+    size.add_argument("--bin-size", type=int_at_most(MAX_BIN_SIDE), nargs=3, metavar=("L", "W", "H"),
+                      help=f"another bin, sides at most {MAX_BIN_SIDE}; items scaled by --item-scale "
+                           "(the real cell: 80 52 30 --item-scale 3)")
+    parser.add_argument("--item-scale", type=int_at_most(MAX_ITEM_SCALE), default=None,
+                        help="with --bin-size: multiply every item by K")
     parser.add_argument("--instances", type=int, default=None, help="evaluate the first N instances")
     parser.add_argument("--json", action="store_true", help="print the result as one JSON line")
 

@@ -11,7 +11,7 @@ from pathlib import Path
 from cell.cli import print_json
 from cell.commands.episode_args import (
     add_episode_arguments, add_video_arguments, episode_config, load_cell_config, positive_episodes,
-    video_settings,
+    video_flags_given, video_settings,
 )
 from cell.records import check_out_dir, format_summary, summarize
 from cell.sweep import Job, episode_key, run_jobs
@@ -36,6 +36,8 @@ def run(args: argparse.Namespace) -> int:
     check_episode_inputs(base)
     settings = video_settings(args) if args.video else None
     out = check_out_dir(args.out)
+    if not args.video and (ignored := video_flags_given(args)):  # after the checks: a warning, then the work
+        print(f"gopt-cell run: warning: {', '.join(ignored)} ignored without --video", file=sys.stderr)
     jobs = []
     for i in range(args.episodes):
         cfg = dataclasses.replace(base, seed=base.seed + i)

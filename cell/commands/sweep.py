@@ -22,6 +22,8 @@ HELP = "sweep buffer sizes and noise profiles over many seeded episodes (local p
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--buffers", required=True, metavar="B1,B2,...", help="buffers in cm, e.g. 0,0.35,0.7,1.4")
     parser.add_argument("--noise", default="nominal", metavar="N1,N2,...", help="noise profiles (default nominal)")
+    parser.add_argument("--policies", metavar="P1,P2,...",
+                        help="packing policies, each on the same seeds (default: the config's, gopt)")
     parser.add_argument("--episodes", type=int, required=True, help="seeded episodes per buffer x noise")
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="parallel episodes (default: cores)")
     parser.add_argument("--backend", choices=BACKENDS, default="local", help="local process pool or Ray")
@@ -35,7 +37,7 @@ def parse_buffers(text: str) -> list[float]:
     if not parts:
         raise InputError("--buffers needs at least one value, e.g. 0,0.35,0.7")
     try:
-        values = [float(p) for p in parts]
+        values = [float(p) + 0.0 for p in parts]  # + 0.0: -0 is 0 (IEEE -0.0 + 0.0 == +0.0), shown as 0
     except ValueError:
         raise InputError(f"--buffers must be numbers in cm separated by commas, got {text!r}") from None
     if len(set(values)) != len(values):
@@ -46,27 +48,43 @@ def parse_buffers(text: str) -> list[float]:
     return values
 
 
-def parse_noises(text: str) -> list[str]:
+def parse_names(text: str, flag: str) -> list[str]:
     names = [p.strip() for p in text.split(",") if p.strip()]
     if not names or len(set(names)) != len(names):
-        raise InputError(f"--noise needs distinct profile names separated by commas, got {text!r}")
+        raise InputError(f"{flag} needs distinct names separated by commas, got {text!r}")
     return names
+
+
+def capped_workers(workers: int, local: bool) -> int:
+    """`--workers`, at most this machine's cores when the episodes run on it (a local pool or
+    a local Ray), with a one-line warning: more processes than cores only contend."""
+    cores = os.cpu_count() or 1
+    if local and workers > cores:
+        print(f"gopt-cell sweep: warning: --workers {workers} is more than the {cores} cores; using {cores}",
+              file=sys.stderr)
+        return cores
+    return workers
 
 
 def run(args: argparse.Namespace) -> int:
     from cell.episode import check_episode_inputs, run_episode
 
-    buffers, noises = parse_buffers(args.buffers), parse_noises(args.noise)
+    buffers, noises = parse_buffers(args.buffers), parse_names(args.noise, "--noise")
+    policies = parse_names(args.policies, "--policies") if args.policies is not None else []
+    if policies and args.policy:
+        raise InputError("give --policy or --policies, not both")
     positive_episodes(args.episodes)
     if args.backend == "local" and args.ray_address:
         raise InputError("--ray-address needs --backend ray")
     cell_config = load_cell_config(args)
     base = episode_config(args, cell_config)
-    jobs = grid_jobs(cell_config, base, buffers, noises, args.episodes)  # checks every buffer
-    for noise in noises:
-        check_episode_inputs(dataclasses.replace(base, noise=noise))
+    jobs = grid_jobs(cell_config, base, buffers, noises, args.episodes, policies)  # checks every buffer
+    for policy in policies or [base.policy]:
+        for noise in noises:
+            check_episode_inputs(dataclasses.replace(base, noise=noise, policy=policy))
     out = check_out_dir(args.out)
-    records = run_jobs(jobs, cell_config, out, run_episode, workers=args.workers, backend=args.backend,
+    workers = capped_workers(args.workers, local=args.ray_address is None)  # warns after the checks above
+    records = run_jobs(jobs, cell_config, out, run_episode, workers=workers, backend=args.backend,
                        address=args.ray_address)
     rows = sweep_rows(records)
     write_csv(rows, Path(out) / "sweep.csv")
@@ -75,7 +93,7 @@ def run(args: argparse.Namespace) -> int:
     text = sys.stderr if args.json else sys.stdout
     for row in rows:
         uti = row["utilization_success_mean"]
-        print(f"noise {row['noise']:8s} buffer {row['buffer_cm']:5.2f} cm: {row['episodes']} episodes, "
+        print(f"{row['policy']:8s} noise {row['noise']:8s} buffer {row['buffer_cm']:5.2f} cm: {row['episodes']} episodes, "
               f"success {100 * row['success_rate']:5.1f}%, utilization of successful "
               f"{'-' if math.isnan(uti) else f'{100 * uti:.1f}%'}", file=text)
     print(f"wrote {out}/episodes.jsonl, sweep.csv, sweep.png, sweep.md", file=text)

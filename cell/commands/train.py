@@ -16,7 +16,9 @@ import tomllib
 from dataclasses import replace
 from pathlib import Path
 
-from cell.cli import seed_arg
+from cell.cli import finite_float, int_at_most, seed_arg
+from cell.records import check_out_dir
+from policy.dataset import MAX_BIN_SIDE
 from policy.errors import InputError
 
 HELP = "train the GOPT policy with PPO (resumable)"
@@ -28,6 +30,11 @@ PPO_FLAGS = {
 }
 # PPOConfig switches with a --name / --no-name flag
 PPO_SWITCHES = ("norm_adv", "bf16_rollout", "bf16_update")
+# what a config file may hold: these tables, and the key `seed`
+CONFIG_SECTIONS = ("ppo", "env", "network")
+# --learning-rate: above 0 (0 trains nothing; a config file may still say 0 to freeze the
+# weights) and at most policy.ppo.MAX_LEARNING_RATE, repeated so that the flags load without torch
+MAX_LEARNING_RATE = 1.0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -46,12 +53,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--resume", action="store_true", help="require an existing run in --out and continue it")
     parser.add_argument("--init-from", type=Path, metavar="CKPT",
                         help="start a new run from this policy checkpoint's weights (.safetensors)")
-    parser.add_argument("--bin-size", type=int, nargs=3, metavar=("L", "W", "H"))
+    parser.add_argument("--bin-size", type=int_at_most(MAX_BIN_SIDE), nargs=3, metavar=("L", "W", "H"),
+                        help=f"the training bin, sides at most {MAX_BIN_SIDE} cells")
     parser.add_argument("--normalization", choices=("per_axis", "max_dim"))
     parser.add_argument("--transformer", choices=("pt", "none", "mlp"), help="ablation: pt | none | mlp")
     for name in PPO_SWITCHES:
         parser.add_argument(f"--{name.replace('_', '-')}", action=argparse.BooleanOptionalAction, default=None)
     for name, kind in PPO_FLAGS.items():
+        if name == "learning_rate":
+            kind = finite_float(0, MAX_LEARNING_RATE)
         parser.add_argument(f"--{name.replace('_', '-')}", type=kind, dest=name)
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON line")
@@ -60,11 +70,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def read_toml(path: Path) -> dict:
     try:
         with path.open("rb") as f:
-            return tomllib.load(f)
+            data = tomllib.load(f)
     except FileNotFoundError:
         raise InputError(f"config file not found: {path}") from None
     except (OSError, tomllib.TOMLDecodeError) as exc:
         raise InputError(f"cannot read config {path}: {exc}") from None
+    allowed = f"{', '.join(f'[{name}]' for name in CONFIG_SECTIONS)} and the key seed"
+    for key, value in data.items():
+        if key in CONFIG_SECTIONS and not isinstance(value, dict):
+            raise InputError(f"config {path}: {key} must be a [{key}] section, got {value!r}")
+        if key not in CONFIG_SECTIONS and key != "seed":
+            what = f"section [{key}]" if isinstance(value, dict) else f"key {key}"
+            raise InputError(f"config {path}: unknown {what}; a training config holds {allowed}")
+    return data
 
 
 def build_config(args: argparse.Namespace):
@@ -142,6 +160,7 @@ def run(args: argparse.Namespace) -> int:
     from cell.cli import print_json
     from policy.training import TrainingRun, set_threads
 
+    check_out_dir(args.out)  # a file, or a folder under one, fails now, not at the first checkpoint
     set_threads(args.threads)
     training = TrainingRun(build_config(args), run_options(args), resume=True if args.resume else None)
     notes = training.notes

@@ -1,66 +1,75 @@
-"""Offline bound per box catalog: pack TRUE sizes (lying on their largest face with
-probability FLAT, else on a random face; footprint inflated by the buffer on every side
-and rounded up to 7 mm cells) on an empty 80 x 52 x 30 grid, stopping at the first item
-that fits nowhere (the episode's rule). No physics, no sensing: what the catalog and the
-planner alone allow.
+"""Offline bound per box catalog, buffer rule and pile: the seeded pile of a cell config
+(`cell.scene.pile.pile_boxes`, the episode's own draw) packed in its drawn order on an empty
+grid of the packing bin, each box lying on its largest face with its TRUE size, inflated by
+the buffer as the episode does (`cell.episode_config.inflated`, rounded up to cells), until
+the pile is used up or a box fits nowhere (the episode's rule). No physics, no sensing: what
+the catalog, the pile and the planner alone allow.
 
-    python docs/diagnosis/catalogs.py CATALOG [FLAT] [SEQUENCES]
-
-CATALOG: twin (edges 5-16 cm, the cell's default), paper ({3,6,9,12,15} cells = 2.1-10.5
-cm, the paper's Table II real-cell item set), small (5-12 cm).
+    python docs/diagnosis/catalogs.py [--cell PRESET] [--catalog NAME|FILE] [--cup M] [--seeds N]
+        [--policies gopt,bestfit] [--buffers 0,0.7] [--modes per_side,gap] [--fill R]
 """
-import math
-import sys
+import argparse
+import dataclasses
 
 import numpy as np
 
+from cell.config import CellConfig
+from cell.episode import to_cells
+from cell.episode_config import inflated
+from cell.scene.pile import pile_boxes
 from policy.observation import build_observation, decode_action
 from policy.packing import place
 from policy.registry import make_policy
 
-CELL, BIN = 0.007, (80, 52, 30)
-BIN_VOLUME = 0.56 * 0.365 * 0.21
-CATALOGS = {
-    "twin": lambda rng: rng.integers(10, 33, 3) * 0.005,
-    "paper": lambda rng: rng.choice([3, 6, 9, 12, 15], 3) * CELL,
-    "small": lambda rng: rng.integers(10, 25, 3) * 0.005,
-}
 
-
-def cells(l: float, w: float, h: float, buffer: float) -> tuple[int, int, int]:
-    up = lambda v: int(math.ceil(v / CELL - 1e-6))  # noqa: E731
-    return up(l + 2 * buffer), up(w + 2 * buffer), up(h)
-
-
-def pack(items, policy, buffer: float) -> tuple[int, float]:
-    hm, volume, n = np.zeros(BIN[:2], np.int32), 0.0, 0
-    for l, w, h in items:
-        obs = build_observation(hm, BIN, cells(l, w, h, buffer))
+def pack(sizes, policy, grid, cell, buffer_cm, mode) -> tuple[int, float]:
+    hm, volume, n = np.zeros(grid[:2], np.int32), 0.0, 0
+    for l, w, h in sizes:
+        dims = (to_cells(inflated(l, buffer_cm, mode), cell), to_cells(inflated(w, buffer_cm, mode), cell),
+                to_cells(h, cell))
+        obs = build_observation(hm, grid, dims)
         if not obs.action_mask.any():
             break
         p = decode_action(obs, policy.select(obs))
         place(hm, p.x, p.y, p.l, p.w, p.z, p.h)
         volume, n = volume + l * w * h, n + 1
-    return n, volume / BIN_VOLUME
+    return n, volume
 
 
 def main() -> None:
-    catalog = CATALOGS[sys.argv[1]]
-    flat = float(sys.argv[2]) if len(sys.argv) > 2 else 1.0
-    sequences = int(sys.argv[3]) if len(sys.argv) > 3 else 6
-    for name in ("bestfit", "gopt"):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--cell")
+    ap.add_argument("--catalog")
+    ap.add_argument("--cup", type=float, help="cup diameter, m")
+    ap.add_argument("--seeds", type=int, default=20)
+    ap.add_argument("--policies", default="gopt")
+    ap.add_argument("--buffers", default="0,0.7")
+    ap.add_argument("--modes", default="per_side,gap")
+    ap.add_argument("--fill", type=float)
+    args = ap.parse_args()
+    config = CellConfig.from_preset(args.cell) if args.cell else CellConfig()
+    pile = dataclasses.replace(config.pile, **{k: v for k, v in (("catalog", args.catalog), ("fill_ratio", args.fill))
+                                               if v is not None})
+    suction = dataclasses.replace(config.suction, cup_diameter=args.cup or config.suction.cup_diameter)
+    config = dataclasses.replace(config, pile=pile, suction=suction)
+    catalog, grid, cell = pile.load_catalog(), config.bins.grid_size(), config.bins.grid_cell
+    bin_volume = float(np.prod(config.bins.packing.inner_size))
+    piles = []
+    for seed in range(args.seeds):
+        boxes = pile_boxes(np.random.default_rng(seed), config, catalog)
+        piles.append([tuple(sorted(b.size, reverse=True)) for b in boxes])  # lying on the largest face
+    pile_share = np.mean([sum(np.prod(s) for s in p) for p in piles]) / bin_volume
+    print(f"catalog {catalog.name}, pile {pile.fill_ratio:g} bin volumes (drawn: {100 * pile_share:.1f}%, "
+          f"{np.mean([len(p) for p in piles]):.1f} boxes), {args.seeds} seeds")
+    for name in args.policies.split(","):
         policy = make_policy(name, None)
-        for buffer in (0.0, 0.007):
-            runs = []
-            for seed in range(sequences):
-                rng = np.random.default_rng(seed)
-                items = []
-                for _ in range(200):
-                    size = np.sort(catalog(rng))[::-1]
-                    items.append(size if rng.random() < flat else rng.permutation(size))
-                runs.append(pack(items, policy, buffer))
-            n, u = np.mean(runs, axis=0)
-            print(f"{sys.argv[1]} flat {flat:g} {name} buffer {100 * buffer:g} cm: utilization {100 * u:.1f}%, items {n:.1f}")
+        for mode in args.modes.split(","):
+            for buffer_cm in (float(b) for b in args.buffers.split(",")):
+                if buffer_cm == 0 and mode != args.modes.split(",")[0]:
+                    continue  # no buffer: every mode is the same
+                runs = [pack(p, policy, grid, cell, buffer_cm, mode) for p in piles]
+                n, v = np.mean(runs, axis=0)
+                print(f"  {name} {mode} {buffer_cm:g} cm: utilization {100 * v / bin_volume:.1f}%, items {n:.1f}")
 
 
 if __name__ == "__main__":

@@ -23,7 +23,7 @@ import mujoco
 import numpy as np
 from dm_control import mjcf
 
-from cell.boxes import BoxSpec
+from cell.scene.catalog import BoxSpec
 from cell.config import ASSETS_DIR, BinConfig, CameraConfig, CellConfig
 from policy.errors import InputError
 
@@ -84,9 +84,17 @@ def _load_robot(config: CellConfig) -> mjcf.RootElement:
     return robot
 
 
+# the parts of the tool drawn around the 40 mm cup whose radius follows the cup's diameter
+CUP_PARTS = ("cup_lip", "cup", "bellows_0", "bellows_1", "bellows_2", "bellows_3", "bellows_4")
+
+
 def _attach_tool(robot: mjcf.RootElement, config: CellConfig) -> mjcf.RootElement:
     tool = mjcf.from_path(str(ASSETS_DIR / "suction_tool.xml"))
     tool.model = TOOL_NAME
+    scale = config.suction.scale
+    for name in CUP_PARTS:  # radii (and the pad's half sides) scale, lengths along the axis stay
+        geom = tool.find("geom", name)
+        geom.size = [v * scale for v in geom.size[:2]] + list(geom.size[2:])
     if config.robot.gravity_compensation:
         for body in tool.find_all("body"):
             body.gravcomp = 1.0

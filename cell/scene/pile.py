@@ -11,12 +11,20 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from cell.config import CellConfig
+from cell.config import MAX_PILE_BOXES, CellConfig
+from cell.scene.catalog import BoxSpec, Catalog, draw_pile
 
 WAVE = 4
 WAVE_TIME = 0.35  # s of physics per wave
 REST_SPEED = 0.002  # m/s: the pile counts as settled below this
 MAX_REDROPS = 3
+
+
+def pile_boxes(rng: np.random.Generator, config: CellConfig, catalog: Catalog) -> list[BoxSpec]:
+    """The boxes of one source pile drawn from `catalog` as `config.pile` asks."""
+    p = config.pile
+    return draw_pile(rng, catalog, p.min_boxes, p.fill_ratio, float(np.prod(config.bins.packing.inner_size)),
+                     p.density, p.friction, MAX_PILE_BOXES)
 
 
 def random_quat(rng: np.random.Generator) -> np.ndarray:

@@ -1,0 +1,257 @@
+"""Bad input found where it is declared or first parsed: one line on stderr, exit 2, before
+any work starts and with earlier files left as they were; warnings for flags that do nothing."""
+
+from __future__ import annotations
+
+import math
+import os
+
+import pytest
+import torch
+
+from cell.cli import build_parser, main
+from cell.commands.episode_args import video_settings
+from cell.commands.sweep import capped_workers, parse_buffers
+from cell.records import read_jsonl
+from cell.video import VideoSettings
+from cli_helpers import cli_rejection
+from policy.checkpoint import load_policy_checkpoint, save_policy
+from policy.errors import InputError
+from policy.network import GOPTNetwork, NetworkConfig
+
+
+@pytest.fixture
+def no_training(monkeypatch):
+    """Fails the test if a training run is even built."""
+    import policy.training
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("training started")
+
+    monkeypatch.setattr(policy.training, "TrainingRun", refuse)
+
+
+# ----------------------------------------------------------------------------- 1. train --out
+
+
+@pytest.mark.parametrize("under", ["", "sub", "sub/deeper"])
+def test_train_out_that_is_a_file_or_under_one_fails_before_training(tmp_path, capsys, no_training, under):
+    afile = tmp_path / "afile"
+    afile.write_text("keep me\n")
+    out = afile / under if under else afile
+    line = cli_rejection(["train", "--out", str(out), "--no-progress"], capsys, under)
+    assert str(out) in line and "not a folder" in line
+    assert afile.read_text() == "keep me\n" and sorted(p.name for p in tmp_path.iterdir()) == ["afile"]
+
+
+# ----------------------------------------------------------------------------- 2. train config
+
+
+@pytest.mark.parametrize("value", ["-1", "nan", "inf", "-inf", "0", "2", "abc"])
+def test_train_learning_rate_outside_its_range_is_one_line(tmp_path, capsys, no_training, value):
+    line = cli_rejection(["train", f"--learning-rate={value}", "--out", str(tmp_path / "r"), "--no-progress"],
+                         capsys, value)
+    assert "--learning-rate" in line and value in line
+    if value != "abc":
+        assert "(0, 1]" in line
+    assert not (tmp_path / "r").exists()
+
+
+@pytest.mark.parametrize("toml, names", [
+    ('[ppo]\nlearning_rate = "abc"\n', ["learning_rate", "'abc'", "finite number"]),
+    ('[ppo]\nnum_envs = "abc"\n', ["num_envs", "'abc'", "integer"]),
+    ("[ppo]\nnum_envs = 1.5\n", ["num_envs", "1.5", "integer"]),
+    ("[ppo]\nclip_coef = nan\n", ["clip_coef", "nan", "finite number"]),
+    ("[ppo]\nnorm_adv = 1\n", ["norm_adv", "true or false"]),
+    ("[ppo]\nlearning_rate = -0.1\n", ["learning_rate", "-0.1", "[0, 1]"]),
+    ("[ppo]\nlearning_rate = 5\n", ["learning_rate", "5", "[0, 1]"]),
+    ("[episode]\nmax_items = 3\n", ["[episode]"]),
+    ("[nosuch]\n", ["[nosuch]"]),
+    ("[ppo]\nnum_envs = 8\n[nosuch.deeper]\nx = 1\n", ["[nosuch]"]),
+    ("colour = 3\n", ["key colour"]),
+    ("ppo = 3\n", ["[ppo] section", "3"]),
+])
+def test_train_config_values_of_the_wrong_kind_and_unknown_sections_are_one_line(
+    tmp_path, capsys, no_training, toml, names
+):
+    config = tmp_path / "bad.toml"
+    config.write_text(toml)
+    line = cli_rejection(["train", "--config", str(config), "--out", str(tmp_path / "r"), "--no-progress"],
+                         capsys, toml)
+    assert all(name in line for name in names), line
+    assert not (tmp_path / "r").exists()
+
+
+def test_a_valid_config_still_builds_and_a_config_may_freeze_the_weights(tmp_path):
+    from cell.commands.train import build_config
+
+    config = tmp_path / "ok.toml"
+    config.write_text("seed = 4\n[ppo]\nlearning_rate = 0\nnum_envs = 8\nnorm_adv = true\n[env]\nbin_size = [5, 5, 5]\n")
+    built = build_config(build_parser().parse_args(["train", "--config", str(config)]))
+    assert built.ppo.learning_rate == 0.0 and isinstance(built.ppo.learning_rate, float)
+    assert built.ppo.num_envs == 8 and built.ppo.norm_adv is True and built.seed == 4
+    flagged = build_config(build_parser().parse_args(["train", "--config", str(config), "--learning-rate", "3e-4"]))
+    assert flagged.ppo.learning_rate == 3e-4
+
+
+# ----------------------------------------------------------------------------- 3. upper bounds
+
+
+@pytest.mark.parametrize("argv, flag, allowed", [
+    (["eval", "--policy", "bestfit", "--bin-scale", "100000"], "--bin-scale", "between 1 and 100"),
+    (["bench", "env", "--bin-scale", "100000"], "--bin-scale", "between 1 and 100"),
+    (["bench", "train", "--bin-scale", "100000"], "--bin-scale", "between 1 and 100"),
+    (["eval", "--policy", "bestfit", "--bin-size", "40000", "40000", "10"], "--bin-size", "between 1 and 1000"),
+    (["eval", "--policy", "bestfit", "--bin-size", "80", "52", "30", "--item-scale", "10000000000"],
+     "--item-scale", "between 1 and 1000"),
+    (["train", "--bin-size", "40000", "40000", "10", "--out", "{tmp}/r"], "--bin-size", "between 1 and 1000"),
+    (["dataset", "--out", "{tmp}/d.npz", "--instances", "100000000", "--length", "100000000"],
+     "--instances", "between 1 and 1000000"),
+    (["dataset", "--out", "{tmp}/d.npz", "--length", "100000000"], "--length", "between 1 and 100000"),
+    (["dataset", "--out", "{tmp}/d.npz", "--instances", "1000000", "--length", "100000"],
+     "--instances 1000000 x --length 100000", "at most 20000000"),
+    (["dataset", "--out", "{tmp}/d.npz", "--item-scale", "100000000000"], "--item-scale", "between 1 and 32767"),
+])
+def test_sizes_above_their_bound_are_refused_before_allocating(tmp_path, capsys, argv, flag, allowed):
+    argv = [a.format(tmp=tmp_path) for a in argv]
+    line = cli_rejection(argv, capsys, argv)
+    assert flag in line and allowed in line, line
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_the_bounds_admit_every_real_bin():
+    parse = build_parser().parse_args
+    assert parse(["eval", "--policy", "bestfit", "--bin-scale", "10"]).bin_scale == 10  # Bin-100
+    assert parse(["eval", "--policy", "bestfit", "--bin-size", "80", "52", "30", "--item-scale", "3"]).bin_size == [
+        80, 52, 30]
+    assert parse(["bench", "env", "--bin-scale", "10"]).bin_scale == 10
+    args = parse(["dataset", "--out", "x.npz", "--bin-size", "80", "52", "30", "--item-scale", "3", "--length", "300"])
+    assert (args.instances, args.length) == (1000, 300)
+
+
+# ----------------------------------------------------------------------------- 4. bench --seconds
+
+
+@pytest.mark.parametrize("value", ["nan", "inf", "0", "-1", "1e9"])
+def test_bench_seconds_must_be_positive_and_finite(capsys, value):
+    line = cli_rejection(["bench", "env", f"--seconds={value}"], capsys, value)
+    assert "--seconds" in line and value in line and "(0, 86400]" in line
+
+
+# ----------------------------------------------------------------------------- 5. resume
+
+
+EARLIER = b'{"episode": 0, "key": "abc", "seed": 0}\n'
+NOT_RECORDS = ["[1, 2]", "null", "{}", '{"episode": 1, "seed": 1}', '{"key": 3}', '"key"', "7"]
+
+
+def _resume_argv(command: str, out) -> list[str]:
+    common = ["--out", str(out), "--policy", "bestfit", "--max-items", "1"]
+    if command == "run":
+        return ["run", *common]
+    return ["sweep", *common, "--buffers", "0", "--episodes", "1", "--workers", "1"]
+
+
+@pytest.mark.parametrize("command", ["run", "sweep"])
+@pytest.mark.parametrize("bad", NOT_RECORDS)
+def test_resume_from_a_line_that_is_not_a_record_is_one_line_and_keeps_the_file(tmp_path, capsys, command, bad):
+    out = tmp_path / "out"
+    out.mkdir()
+    data = EARLIER + bad.encode() + b"\n" + EARLIER.replace(b"abc", b"def")
+    (out / "episodes.jsonl").write_bytes(data)
+    line = cli_rejection(_resume_argv(command, out), capsys, (command, bad))
+    assert str(out / "episodes.jsonl") in line and "line 2" in line and "not an episode record" in line
+    assert (out / "episodes.jsonl").read_bytes() == data and [p.name for p in out.iterdir()] == ["episodes.jsonl"]
+
+
+def test_read_jsonl_names_the_line_of_bad_json_and_keeps_reading_good_files(tmp_path):
+    path = tmp_path / "episodes.jsonl"
+    path.write_bytes(EARLIER + b"\n" + b"{not json\n")
+    with pytest.raises(InputError, match="line 3"):
+        read_jsonl(path)
+    path.write_bytes(EARLIER + b"\n" + EARLIER + b'{"key": "torn')  # a blank line and a torn tail: fine
+    assert [r["key"] for r in read_jsonl(path)] == ["abc", "abc"]
+
+
+# ----------------------------------------------------------------------------- 6. NaN weights
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_a_checkpoint_with_nan_or_inf_weights_is_refused_at_load(tmp_path, capsys, bad):
+    torch.manual_seed(0)
+    net = GOPTNetwork(NetworkConfig(embed_dim=32, n_blocks=1))
+    with torch.no_grad():
+        next(net.parameters()).view(-1)[3] = bad
+    path = tmp_path / "diverged.safetensors"
+    save_policy(path, net, {"env_steps": 1})
+    with pytest.raises(InputError, match="NaN or infinite") as exc:
+        load_policy_checkpoint(path)
+    assert str(path) in str(exc.value)
+    line = cli_rejection(["eval", "--policy", "gopt", "--checkpoint", str(path), "--instances", "1"], capsys)
+    assert str(path) in line and "NaN or infinite" in line
+
+
+# ----------------------------------------------------------------------------- 7. normalizations, warnings
+
+
+def test_minus_zero_buffer_is_zero():
+    (value,) = parse_buffers("-0")
+    assert value == 0 and math.copysign(1, value) == 1 and f"{value:g}" == "0"
+    assert [math.copysign(1, v) for v in parse_buffers("-0.0,0.7")] == [1, 1]
+    with pytest.raises(InputError, match="twice"):
+        parse_buffers("0,-0")
+
+
+def test_workers_above_the_cores_are_capped_with_a_warning(capsys, monkeypatch):
+    monkeypatch.setattr(os, "cpu_count", lambda: 4)
+    assert capped_workers(9, local=True) == 4
+    assert capsys.readouterr().err.strip() == "gopt-cell sweep: warning: --workers 9 is more than the 4 cores; using 4"
+    assert capped_workers(4, local=True) == 4 and capped_workers(9, local=False) == 9  # a Ray cluster: its cores
+    assert capsys.readouterr().err == ""
+
+
+def test_sweep_runs_with_at_most_the_cores(tmp_path, capsys, monkeypatch):
+    import cell.commands.sweep as sweep
+
+    seen = {}
+
+    def stop(jobs, cell_config, out, fn, workers, **kw):
+        seen["workers"] = workers
+        raise InputError("stop")
+
+    monkeypatch.setattr(sweep, "run_jobs", stop)
+    cores = os.cpu_count() or 1
+    argv = ["sweep", "--out", str(tmp_path / "s"), "--policy", "bestfit", "--buffers", "0", "--episodes", "1",
+            "--workers", str(cores + 3)]
+    assert main(argv) == 2
+    warning, error = capsys.readouterr().err.strip().splitlines()
+    assert f"--workers {cores + 3}" in warning and f"using {cores}" in warning and error.endswith("stop")
+    assert seen["workers"] == cores
+
+
+@pytest.mark.parametrize("flags, warned", [
+    (["--fps", "10"], "--fps"),
+    (["--size", "320", "240", "--video-speed", "2"], "--size, --video-speed"),
+    ([], None),
+    (["--video", "--fps", "10"], None),
+])
+def test_run_warns_that_video_flags_do_nothing_without_video(tmp_path, capsys, monkeypatch, flags, warned):
+    import cell.commands.run as run
+
+    def stop(*args, **kwargs):
+        raise InputError("stop")
+
+    monkeypatch.setattr(run, "run_jobs", stop)
+    assert main(["run", "--out", str(tmp_path / "r"), "--policy", "bestfit", *flags]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    if warned:
+        assert lines[0] == f"gopt-cell run: warning: {warned} ignored without --video" and len(lines) == 2
+    else:
+        assert len(lines) == 1 and lines[0].endswith("stop")
+
+
+def test_video_settings_default_when_no_flag_is_given():
+    parse = build_parser().parse_args
+    assert video_settings(parse(["video", "--out", "x.mp4"])) == VideoSettings()
+    given = video_settings(parse(["video", "--out", "x.mp4", "--fps", "12", "--size", "320", "240"]))
+    assert given == VideoSettings(fps=12, width=320, height=240)
