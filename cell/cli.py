@@ -11,7 +11,7 @@ from typing import Any, Sequence
 
 from policy.errors import InputError, check_seed
 
-SUBCOMMANDS = ("eval", "train", "bench", "run", "sweep", "video", "dataset")
+SUBCOMMANDS = ("eval", "train", "bench", "run", "sweep", "video", "scene", "dataset")
 
 
 class _Parser(argparse.ArgumentParser):

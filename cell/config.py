@@ -277,7 +277,10 @@ class CamerasConfig:
     # the image's long side points away from the robot (x): across it (y, 60 deg) the bins'
     # rims stay out of view up to the cup plane, along it (75 deg) the pedestal does
     station: CameraConfig = CameraConfig(pos=(0.5, 0.0, 0.56), target=(0.5, 0.0, 1.5), up=(0.0, 1.0, 0.0), fovy_deg=60.0)
-    overview: CameraConfig = CameraConfig(pos=(2.0, 1.1, 2.0), target=(0.0, -0.05, 0.85), up=(0.0, 0.0, 1.0), fovy_deg=45.0)
+    # the videos' view of the cell (cell.video), the left half of a frame (upright: 320 x 480
+    # at 640 x 480): from beyond the packing bin's corner, so the packing bin is in front,
+    # the arm in the middle and the source bin behind
+    overview: CameraConfig = CameraConfig(pos=(1.4, -1.9, 2.0), target=(0.0, -0.05, 0.78), up=(0.0, 0.0, 1.0), fovy_deg=52.0)
     # the cameras whose frames make the packing bin's heightmap, fused per cell: with all
     # three a third of the occluded cells remain, and occluded cells (read at the height of
     # the ray that hides them) are where a plan can put a box on a surface that is not

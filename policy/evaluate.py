@@ -2,7 +2,8 @@
 
 Each instance is packed one item at a time, exactly as the robot loop does: one state,
 batch of one. The decision time is build_observation + policy.select, the latency the
-cell sees per item.
+cell sees per item. An action that is not a feasible int (a plug-in's bug) is an
+InputError naming the policy.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from tqdm import tqdm
 from policy.dataset import Dataset
 from policy.env import apply_action
 from policy.observation import build_observation
-from policy.registry import Policy
+from policy.registry import Policy, check_action
 
 
 @dataclass(frozen=True)
@@ -59,7 +60,7 @@ def pack_instance(policy: Policy, bin_size, sequence: np.ndarray, times: list[fl
             break
         action = policy.select(obs)
         times.append(time.perf_counter() - t0)
-        volume += apply_action(hm, obs, action)[1]
+        volume += apply_action(hm, obs, check_action(obs, action, policy.name))[1]
         packed += 1
     return volume / float(L * W * H), packed
 
@@ -68,8 +69,15 @@ def evaluate(policy: Policy, dataset: Dataset, progress: bool = True) -> EvalRes
     times: list[float] = []
     utis = np.zeros(len(dataset.items))
     nums = np.zeros(len(dataset.items), np.int64)
-    for i, seq in enumerate(tqdm(dataset.items, desc=f"eval {policy.name}", unit="inst", disable=not progress)):
-        utis[i], nums[i] = pack_instance(policy, dataset.bin_size, seq, times)
+    bar = tqdm(dataset.items, desc=f"eval {policy.name}", unit="inst", disable=not progress)
+    try:
+        for i, seq in enumerate(bar):
+            utis[i], nums[i] = pack_instance(policy, dataset.bin_size, seq, times)
+    except BaseException:
+        bar.leave = False  # a failed evaluation leaves its error alone on the terminal, no half bar
+        raise
+    finally:
+        bar.close()
     return EvalResult(
         policy=policy.name,
         bin=dataset.bin_size,

@@ -166,9 +166,9 @@ def test_the_paper_preset_and_a_config_over_it(tmp_path):
 
     paper = CellConfig.from_preset("paper")
     assert paper.preset == "paper" and paper.bins.grid_size() == (80, 52, 30)
-    assert paper.pile.catalog == "paper_grid" and paper.episode.buffer_mode == "gap"
+    assert paper.pile.catalog == "paper_grid" and paper.episode.buffer_mode == "per_side"
     mine = tmp_path / "mine.toml"
-    mine.write_text("[episode]\nbuffer_cm = 0.35\n")
+    mine.write_text("[episode]\nbuffer_cm = 0.35\nbuffer_mode = \"gap\"\n")
     layered = load_cell_config(argparse.Namespace(cell="paper", config=str(mine), catalog="retail"))
     assert layered.preset == "paper" and layered.episode.buffer_cm == 0.35 and layered.episode.buffer_mode == "gap"
     assert layered.pile.catalog == "retail"

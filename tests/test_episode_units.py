@@ -110,3 +110,32 @@ def test_no_stable_fit_when_placements_fit_but_the_support_check_vetoes_each_one
     assert plan is None and vetoed == 0  # too tall for what is left: no_fit
     assert "no_stable_fit" in NORMAL_ENDS
     ep.cameras.close()
+
+
+def test_a_box_standing_taller_than_the_bin_is_deep_is_put_back_and_another_picked():
+    """A long box on its end in the pile (measured 25 cm tall, the packing bin is 21 cm
+    deep) is put back where it was picked and its face left out; the next box is packed.
+    The pick, the station and the put-back are stand-ins: this checks the decision."""
+    from cell.config import CellConfig, PileConfig
+    from cell.episode import Episode, Picked
+    from cell.episode_config import EpisodeConfig
+    from perception.measure import BoxMeasurement
+
+    ep = Episode(CellConfig(pile=PileConfig(min_boxes=1, fill_ratio=0.0)), EpisodeConfig(policy="bestfit", noise="none"))
+    picks, put_back, failed_faces = iter([3, 5]), [], []
+
+    def pick(failed):
+        failed_faces.append(list(failed))
+        box = next(picks)
+        return box, Picked(np.array([0.1 * box, 0.4, 0.8]), 0.0, (np.array([0.1 * box, 0.4, 0.8]), 0.05)), ""
+
+    heights = iter([0.25, 0.10])
+    ep.pick = pick
+    ep.measure = lambda: BoxMeasurement(True, "", length=0.3, width=0.08, height=next(heights))
+    ep.cell.put_back = lambda point, yaw: put_back.append(point[0]) or None
+    ep.cell.park = lambda: None
+    box, m, why = ep.pick_and_measure()
+    assert (box, m.height, why) == (5, 0.10, "")
+    assert put_back == [pytest.approx(0.3)]  # the standing box went back where it was picked
+    assert len(failed_faces[1]) == 1  # and its face is left out of the next pick
+    ep.cameras.close()

@@ -37,7 +37,7 @@ def add_episode_arguments(parser: argparse.ArgumentParser, grid: bool = False) -
     """Flags for one episode's settings; `grid` (sweep) takes lists of buffers, noises and policies."""
     add_cell_arguments(parser)
     parser.add_argument("--seed", type=seed_arg, help="seed of the first episode (default 0)")
-    parser.add_argument("--policy", help="packing policy: gopt (default) or a heuristic name")
+    parser.add_argument("--policy", help="packing policy: gopt (default), a heuristic name or a plug-in package.module:Name")
     parser.add_argument("--checkpoint", metavar="FILE", help="policy weights (default: the shipped ones)")
     parser.add_argument("--max-items", type=int, metavar="K", help="stop after K items (default: no cap)")
     if not grid:

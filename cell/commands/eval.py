@@ -15,13 +15,14 @@ from cell.cli import int_at_most
 from policy.dataset import DEFAULT_DATASET, MAX_BIN_SCALE, MAX_BIN_SIDE, MAX_ITEM_SCALE, Dataset, load_dataset
 from policy.errors import InputError
 from policy.evaluate import evaluate
-from policy.registry import POLICY_NAMES, make_policy
+from policy.registry import POLICY_NAMES, make_deliberate, make_policy
 
 HELP = "evaluate a packing policy on a dataset of item sequences"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--policy", required=True, help=f"one of {', '.join(POLICY_NAMES)}")
+    parser.add_argument("--policy", required=True,
+                        help=f"one of {', '.join(POLICY_NAMES)}, or a plug-in package.module:Name")
     parser.add_argument("--checkpoint", default=None, help="checkpoint file for a learned policy")
     parser.add_argument("--dataset", default=str(DEFAULT_DATASET), help="dataset .npz (default: shipped rs10_test)")
     size = parser.add_mutually_exclusive_group()
@@ -34,6 +35,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="with --bin-size: multiply every item by K")
     parser.add_argument("--instances", type=int, default=None, help="evaluate the first N instances")
     parser.add_argument("--json", action="store_true", help="print the result as one JSON line")
+    parser.add_argument("--deliberate", nargs="?", const="default", default=None, metavar="K,M,D",
+                        help="deliberate each decision of a learned policy with Monte-Carlo rollouts: its top K "
+                             "actions, M sampled futures (uniform over the dataset's item types) of depth D, "
+                             "packed volume + critic value (policy/deliberate.py); alone: the default 4,16,5, "
+                             "about 200 ms a Bin-10 decision on one core")
 
 
 def eval_dataset(args: argparse.Namespace) -> Dataset:
@@ -52,7 +58,11 @@ def run(args: argparse.Namespace) -> int:
         if args.instances > len(dataset.items):
             raise InputError(f"--instances {args.instances} exceeds the {len(dataset.items)} in {args.dataset}")
         dataset = dataset.head(args.instances)
-    policy = make_policy(args.policy, args.checkpoint)
+    if args.deliberate is None:
+        policy = make_policy(args.policy, args.checkpoint)
+    else:
+        budget = None if args.deliberate == "default" else args.deliberate
+        policy = make_deliberate(args.policy, args.checkpoint, budget, item_types=dataset.item_types)
     result = evaluate(policy, dataset, progress=sys.stderr.isatty() or not args.json)
     L, W, H = result.bin
     print(f"{'policy':<12}{'bin':<14}{'instances':>10}{'Uti':>9}{'Sta':>8}{'Num':>7}{'decision ms':>13}")

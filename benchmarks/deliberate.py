@@ -1,0 +1,74 @@
+"""Deliberate decisions (`policy/deliberate.py`) against the greedy policy, paired per sequence.
+
+Packs the first N sequences of a test file with the greedy GOPT policy and with each
+deliberation budget K,M,D (top-K candidates, M sampled futures, depth D), and prints Uti,
+Num, the median decision time, and the paired difference of each budget's per-sequence
+final utilization against greedy's, mean +- its standard error (std of the differences,
+ddof 1, / sqrt(N)). The network runs on one thread (`torch.set_num_threads(1)`), as in
+the cell.
+
+    .venv/bin/python -m benchmarks.deliberate [--dataset F.npz] [--instances 50]
+        [--budgets 3,3,3 3,16,3 4,16,5] [--seed 0] [--checkpoint C] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+import numpy as np
+import torch
+
+from policy.dataset import DEFAULT_DATASET, load_dataset
+from policy.deliberate import deliberate, parse_budget
+from policy.evaluate import evaluate
+from policy.gopt_agent import load_policy
+
+
+def paired_difference(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    """Mean of a - b and its standard error (nan for a single pair)."""
+    d = np.asarray(a, np.float64) - np.asarray(b, np.float64)
+    se = float(d.std(ddof=1) / np.sqrt(len(d))) if len(d) > 1 else float("nan")
+    return float(d.mean()), se
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--dataset", default=str(DEFAULT_DATASET))
+    parser.add_argument("--checkpoint", default=None)
+    parser.add_argument("--instances", type=int, default=50)
+    parser.add_argument("--budgets", nargs="+", default=["3,3,3", "3,16,3", "4,16,5"], metavar="K,M,D")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--json", action="store_true", help="also print the rows as one JSON line")
+    args = parser.parse_args()
+    budgets = [parse_budget(b) for b in args.budgets]
+    torch.set_num_threads(1)
+    data = load_dataset(args.dataset).head(args.instances)
+    base = load_policy(args.checkpoint)
+    greedy = evaluate(base, data, progress=False)
+    rows = [{"policy": base.name, "budget": None, "uti": greedy.uti, "num": greedy.num,
+             "decision_ms": greedy.decision_ms, "diff": 0.0, "diff_se": 0.0, "seconds": None}]
+    header = f"{'policy':<20}{'Uti':>8}{'Num':>7}{'ms':>9}{'paired diff (pts)':>22}{'run s':>8}"
+    print(f"{len(data.items)} sequences of {data.description}", flush=True)
+    print(header)
+    print(f"{base.name:<20}{100 * greedy.uti:>7.2f}%{greedy.num:>7.2f}{greedy.decision_ms:>9.2f}{'':>22}{'':>8}",
+          flush=True)
+    for budget in budgets:
+        policy = deliberate(base, budget, data.item_types, args.seed)
+        t0 = time.perf_counter()
+        result = evaluate(policy, data, progress=False)
+        seconds = time.perf_counter() - t0
+        diff, se = paired_difference(result.utilizations, greedy.utilizations)
+        rows.append({"policy": policy.name, "budget": list(budget), "uti": result.uti, "num": result.num,
+                     "decision_ms": result.decision_ms, "diff": diff, "diff_se": se, "seconds": seconds})
+        print(f"{policy.name:<20}{100 * result.uti:>7.2f}%{result.num:>7.2f}{result.decision_ms:>9.2f}"
+              f"{f'{100 * diff:+.2f} +- {100 * se:.2f}':>22}{seconds:>8.0f}", flush=True)
+    if args.json:
+        sys.stdout.write(json.dumps({"dataset": args.dataset, "instances": len(data.items), "seed": args.seed,
+                                     "rows": rows}) + "\n")
+
+
+if __name__ == "__main__":
+    main()
