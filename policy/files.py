@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
 import os
 import secrets
@@ -39,7 +40,14 @@ def atomic_write_text(path: str | Path, text: str) -> None:
 
 
 def sha256_file(path: str | Path) -> str:
-    """Hex sha256 of a file's bytes: what a record names a checkpoint or catalog by."""
+    """Hex sha256 of a file's bytes: what a record names a checkpoint or catalog by. Hashed
+    once per version of the file (a sweep keys every job by its weights file)."""
+    st = os.stat(path)
+    return _sha256_version(str(Path(path).resolve()), st.st_ino, st.st_mtime_ns, st.st_size)
+
+
+@functools.lru_cache(maxsize=32)
+def _sha256_version(path: str, *version: int) -> str:
     digest = hashlib.sha256()
     with open(path, "rb") as f:
         for block in iter(lambda: f.read(1 << 20), b""):
