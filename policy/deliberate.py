@@ -138,11 +138,11 @@ def _act(hms, rows, actions, n_pad, items, ems, masks, rest_z, vol) -> None:
 
 
 class DeliberatePolicy:
-    """`base` (a `GOPTPolicy`: `inference`, `normalization`, `logits`) deliberating with K
+    """`base` (a `GOPTPolicy`: `infer`, `normalization`, `logits`) deliberating with K
     candidates, M futures and depth D. A `Policy`: `select(obs) -> int`, deterministic."""
 
     def __init__(self, base, k: int, m: int, d: int, sampler: ItemSampler | None = None, seed: int = 0):
-        if not (hasattr(base, "inference") and hasattr(base, "normalization") and hasattr(base, "logits")):
+        if not (hasattr(base, "infer") and hasattr(base, "normalization") and hasattr(base, "logits")):
             raise InputError(f"deliberation needs a learned policy with a critic (gopt); "
                              f"'{getattr(base, 'name', base)}' has none")
         self.k, self.m, self.d = parse_budget((k, m, d))
@@ -232,13 +232,7 @@ class DeliberatePolicy:
         item = np.stack([rows_lwh, rows_lwh[:, [1, 0, 2]]], axis=1)  # observation.item_rows, batched
         it = torch.from_numpy(np.multiply(item, item_scale, dtype=np.float32))
         am = torch.from_numpy(np.ascontiguousarray(masks[rows, :, :n]))
-        threads = torch.get_num_threads()
-        torch.set_num_threads(1)
-        try:
-            with torch.inference_mode():
-                return self.base.inference(e, ems_mask, it, am)
-        finally:
-            torch.set_num_threads(threads)
+        return self.base.infer(e, ems_mask, it, am)
 
     def select(self, obs: Observation) -> int:
         cands, scores = self.evaluate(obs)

@@ -52,14 +52,19 @@ class GOPTPolicy:
         item = torch.from_numpy(np.multiply(item_rows(obs.item_dims), item_scale, dtype=np.float32))[None]
         ems_mask = torch.from_numpy(np.ascontiguousarray(obs.ems_mask[:n]))[None]
         action_mask = torch.from_numpy(np.ascontiguousarray(obs.action_mask[:, :n]))[None]
+        logits, _ = self.infer(ems, ems_mask, item, action_mask)
+        return logits[0]
+
+    def infer(self, *batch: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(logits, value) of a batch on one thread, as the robot loop decides (torch's pool
+        of every core ran a batch-of-one forward 100x slower here)."""
         threads = torch.get_num_threads()
         torch.set_num_threads(1)
         try:
             with torch.inference_mode():
-                logits, _ = self.inference(ems, ems_mask, item, action_mask)
+                return self.inference(*batch)
         finally:
             torch.set_num_threads(threads)
-        return logits[0]
 
     def select(self, obs: Observation) -> int:
         logits = self.logits(obs)
