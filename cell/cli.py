@@ -5,20 +5,28 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
-import math
 import sys
 from typing import Any, Sequence
 
-from policy.errors import InputError, check_seed
+from policy.bounds import arg_type, check_seed
+from policy.errors import InputError
 
 SUBCOMMANDS = ("eval", "train", "bench", "run", "sweep", "video", "scene", "dataset")
+# what str.splitlines splits at, each to its escape
+_LINE_BREAKS = {ord(c): c.encode("unicode_escape").decode() for c in "\n\r\v\f\x1c\x1d\x1e\x85\u2028\u2029"}
+
+
+def one_line(message: str) -> str:
+    """`message` with its line breaks escaped: a value quoted in it (a flag's text, a name from a
+    file) may hold them, and an error stays one line."""
+    return message.translate(_LINE_BREAKS)
 
 
 class _Parser(argparse.ArgumentParser):
     """argparse that reports errors as one line and exit code 2 (its default code)."""
 
     def error(self, message: str) -> None:  # noqa: D401 - argparse API
-        sys.stderr.write(f"gopt-cell: error: {message}\n")
+        sys.stderr.write(f"gopt-cell: error: {one_line(message)}\n")
         raise SystemExit(2)
 
 
@@ -65,17 +73,7 @@ def int_at_most(hi: int, lo: int = 1):
 def finite_float(lo: float, hi: float):
     """argparse type for a number in (lo, hi]: finite, above `lo`, at most `hi` (nan, inf
     and the bounds' outside are one-line errors naming the flag)."""
-
-    def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"invalid float value: {text!r}") from None
-        if not (math.isfinite(value) and lo < value <= hi):
-            raise argparse.ArgumentTypeError(f"must be a number in ({lo:g}, {hi:g}], got {text}")
-        return value
-
-    return parse
+    return arg_type(float, f"({lo:g}, {hi:g}]")
 
 
 def print_json(obj: Any) -> None:
@@ -89,7 +87,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(args._run(args) or 0)
     except InputError as exc:
-        sys.stderr.write(f"gopt-cell {args.command}: error: {exc}\n")
+        sys.stderr.write(f"gopt-cell {args.command}: error: {one_line(str(exc))}\n")
         return 2
     except KeyboardInterrupt:
         sys.stderr.write("gopt-cell: interrupted\n")

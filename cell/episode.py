@@ -2,9 +2,9 @@
 
 Per item: overhead depth of the source bin -> pick detection -> pick -> measure the
 box at the up-looking station camera -> overhead depth of the packing bin -> measured
-heightmap -> measured footprint inflated by the buffer on every side, rounded up to
-grid cells -> plan (Placement Generator + policy, on the MEASURED heightmap only) ->
-place (target from the plan, in-hand offset and yaw from the measurement) -> release
+heightmap -> measured footprint inflated by the buffer (fixed, or per side from the
+cell's own error estimate: `cell.planning.clearance`), rounded up to grid cells -> plan
+(Placement Generator + policy, on the MEASURED heightmap only) -> place (target from the plan, in-hand offset and yaw from the measurement) -> release
 -> settle -> detect failures -> record. The episode ends when the source bin shows
 nothing to pick, when the measured box fits nowhere, at `max_items`, or at the first
 failure (a real cell stops for an operator too).
@@ -28,18 +28,20 @@ from tqdm import tqdm
 
 from cell.cameras import CameraRenderer
 from cell.config import CellConfig
-from cell.episode_config import EpisodeConfig, inflated
+from cell.episode_config import ADAPTIVE, EpisodeConfig, describe_buffer, inflated
 from cell.failures import OUTCOME_KINDS, judge_placement
 from cell.ground_truth import true_heightmap, true_utilization
 from cell.records import EpisodeRecord, Failure, Stat, provenance
-from cell.sim import Cell, Grasp, TrueBox
-from cell.support import stands, support_map
+from cell.sim import Cell, Grasp, TrueBox, instability
+from cell.planning.clearance import Fit, PlacedBox, SideSigmas, Sides, fit_in_footprint, inflation, side_sigmas
+from cell.planning.support import stands, support_map
 from cell.video import EpisodeRecorder, VideoOutput, VideoSettings
 from perception.camera import DepthFrame, Pose
 from perception.heightmap import BinGrid, build_heightmap, close_gaps
 from perception.measure import BoxMeasurement, measure_box
 from perception.noise import SensorNoise, noise_profile
 from perception.picking import choose_pick
+from perception.station_check import StationCorrection, lip_centre
 from perception.temporal import expose
 from policy.observation import Observation, Placement, build_observation, decode_action
 from policy.registry import make_policy
@@ -84,6 +86,7 @@ def _axis_yaw_error(planned: float, true_box: TrueBox) -> float:
 @dataclass(frozen=True)
 class Plan:
     placement: Placement
+    fit: Fit  # where the box sits in the planned footprint, and its clearance per side
     target: np.ndarray  # bottom-face centre, world
     yaw: float  # of the measured long axis, world
     decision_ms: float
@@ -109,6 +112,11 @@ class Episode:
             # (torch's default pool of every core ran a batch-of-one forward 100x slower here)
             sys.modules["torch"].set_num_threads(1)
         self.noise = SensorNoise(noise_profile(cfg.noise), np.random.default_rng((cfg.seed, NOISE_STREAM)))
+        # what the cameras' calibration reported (its residuals are the profile's extrinsic sigmas)
+        self.told_calibration = noise_profile(cfg.noise)
+        self.station_tcp = np.zeros(3)  # where the TCP held the last box measured
+        self.station: StationCorrection | None = None  # what the station's check on the cup saw
+        self.station_check: dict[str, Any] = {}  # ... as the record states it
         self.cell = Cell(cell_config, seed=cfg.seed)
         self.cameras = CameraRenderer(self.cell.model)
         self.frame = self.cell.packing_bin_frame()
@@ -126,6 +134,7 @@ class Episode:
         warm = build_observation(np.zeros(self.bin_size[:2], np.int32), self.bin_size, (1, 1, 1))
         self.policy.select(warm)
         self.placed: list[int] = []
+        self.believed: list[PlacedBox] = []  # where the robot put each box, as it believes (adaptive clearance)
         self.items: list[dict[str, Any]] = []
         self.failures: list[Failure] = []
         self.recorder: EpisodeRecorder | None = None
@@ -207,36 +216,96 @@ class Episode:
             self.cell.park()
         return None, None, f"unpickable: {why}"
 
+    def check_station(self) -> None:
+        """The empty cup shown to the station camera as far from it as a box face is measured
+        (the usual height) and as near (lowered by the largest box edge): where it sees the lip's
+        centre is its calibration's error at those distances (`perception.station_check`). Where
+        it sees too little of the lip, offsets stay as measured and the record says why."""
+        cam_z, looks = self.cell_config.cameras.station.pos[2], []
+        for lower in (self.cell.catalog.max_edge, 0.0):
+            self.cell.present_at_station(lower)
+            pos, rot = self.cell.tcp_pose()
+            centre = lip_centre(self.look("station"), Pose(rot, pos), self.cell_config.suction.cup_diameter / 2)
+            if centre is None:
+                self.station_check = {"failed": f"the station camera saw too little of the cup's lip "
+                                                f"{1000 * (pos[2] - cam_z):.0f} mm away"}
+                return
+            looks.append((pos[2] - cam_z, centre))
+        self.station = StationCorrection.from_looks(*looks)
+        self.station_check = {"shift_mm": [_mm(v) for v in self.station.shift],
+                              "tilt_mm_per_m": [_mm(v) for v in self.station.tilt]}
+
     def measure(self) -> BoxMeasurement:
         self.cell.present_at_station()
         pos, rot = self.cell.tcp_pose()  # the robot knows its TCP from its joint encoders
-        return measure_box(self.look("station"), Pose(rot, pos), self.perception.measure)
+        self.station_tcp = pos
+        m = measure_box(self.look("station"), Pose(rot, pos), self.perception.measure)
+        if not (m.ok and self.station):
+            return m
+        error = self.station.at(pos[2] - m.height - self.cell_config.cameras.station.pos[2])
+        return replace(m, offset=m.offset - error[:2], height=m.height - error[2])
 
     # ------------------------------------------------------------------ planning
-    def item_cells(self, m: BoxMeasurement) -> tuple[int, int, int]:
-        b, mode, cell = self.cfg.buffer_cm, self.cfg.buffer_mode, self.frame.cell
-        return to_cells(inflated(m.length, b, mode), cell), to_cells(inflated(m.width, b, mode), cell), to_cells(m.height, cell)
+    def sigmas(self, m: BoxMeasurement, noisy_heightmap: bool) -> SideSigmas | None:
+        """The adaptive clearance's error estimate for the box in hand (None: a fixed buffer)."""
+        if self.cfg.buffer_mode != ADAPTIVE:
+            return None
+        distance = self.station_tcp[2] - m.height - self.cell_config.cameras.station.pos[2]
+        return side_sigmas(m, self.told_calibration, distance, noisy_heightmap, self.cell_config.clearance,
+                           station_checked=self.station is not None)
 
-    def plan(self, heightmap: np.ndarray, cells: tuple[int, int, int], box_cells: tuple[float, float],
-             tolerance_cells: int = 0) -> tuple[Observation, Plan | None, int]:
+    def planned_sizes(self, m: BoxMeasurement, sigmas: SideSigmas | None) -> list[tuple[float, float]]:
+        """The measured (length, width) with what the buffer adds, in metres, before rounding
+        up: one size for a fixed buffer; for the adaptive one the measured size first (where
+        rounding up to cells leaves the room its facing sides need) and then the size grown by
+        one side's clearance per axis, where that is more cells."""
+        if sigmas is None:
+            b, mode = self.cfg.buffer_cm, self.cfg.buffer_mode
+            return [(inflated(m.length, b, mode), inflated(m.width, b, mode))]
+        grow = inflation(sigmas, self.cell_config.clearance)
+        sizes = [(m.length, m.width), (m.length + grow[0], m.width + grow[1])]
+        return sizes if self.item_cells(sizes[1], m) != self.item_cells(sizes[0], m) else sizes[1:]
+
+    def item_cells(self, size: tuple[float, float], m: BoxMeasurement) -> tuple[int, int, int]:
+        cell = self.frame.cell
+        return to_cells(size[0], cell), to_cells(size[1], cell), to_cells(m.height, cell)
+
+    def fit(self, heightmap: np.ndarray, p: Placement, box_xy: tuple[float, float],
+            sigmas: SideSigmas | None) -> Fit | None:
+        """The box in the planned footprint: centred for a fixed buffer; for the adaptive one
+        with each facing side's clearance, None where the footprint lacks room for them."""
+        c = self.frame.cell
+        if sigmas is not None:
+            return fit_in_footprint(heightmap, p, box_xy, sigmas, self.cell_config.clearance, c, self.believed)
+        sx, sy = (p.l * c - box_xy[0]) / 2, (p.w * c - box_xy[1]) / 2
+        return Fit((p.l / 2, p.w / 2), Sides(sx, sx, sy, sy), Sides(0.0, 0.0, 0.0, 0.0))
+
+    def plan(self, heightmap: np.ndarray, cells: tuple[int, int, int], box_m: tuple[float, float],
+             tolerance_cells: int = 0, sigmas: SideSigmas | None = None,
+             seen: np.ndarray | None = None) -> tuple[Observation, Plan | None, int]:
         """The policy's choice on the measured heightmap, and how many of its choices were
-        vetoed first: a choice the measured support under the box itself (`box_cells`, its
-        measured length and width in cells) would not carry (`cell.support`, cells within
-        `tolerance_cells` below carrying) is masked out and the policy asked again. No plan
-        with vetoes is `no_stable_fit`, no plan without `no_fit`."""
+        vetoed first: a choice whose footprint lacks the adaptive clearance of the sides that
+        face something, or that the measured support under the box itself (`box_m`, its
+        measured length and width) would not carry (`cell.planning.support`, cells within
+        `tolerance_cells` below carrying), is masked out and the policy asked again. No plan
+        with vetoes is `no_stable_fit`, no plan without `no_fit`. The clearance looks at what
+        the cameras `seen` (default `heightmap`), before the planner's gap closing."""
         t = time.perf_counter()
         obs = build_observation(heightmap, self.bin_size, cells)
         support = support_map(heightmap, self.cfg.support_erosion_cells)
+        c = self.frame.cell
         vetoed = 0
         while obs.action_mask.any():
             action = self.policy.select(obs)
             p = decode_action(obs, action)
-            under = box_cells[::-1] if p.rotated else box_cells
-            if stands(support, p, self.cfg.support_margin_cells, tolerance_cells, under):
+            box_xy = box_m[::-1] if p.rotated else box_m
+            fit = self.fit(heightmap if seen is None else seen, p, box_xy, sigmas)
+            if fit is not None and stands(support, p, self.cfg.support_margin_cells, tolerance_cells,
+                                          (box_xy[0] / c, box_xy[1] / c),
+                                          (p.x + fit.centre[0], p.y + fit.centre[1])):
                 decision_ms = 1000.0 * (time.perf_counter() - t)
-                c = self.frame.cell
-                target = self.frame.origin + np.array([(p.x + p.l / 2) * c, (p.y + p.w / 2) * c, p.z * c])
-                return obs, Plan(p, target, np.pi / 2 if p.rotated else 0.0, decision_ms), vetoed
+                target = self.frame.origin + np.array([(p.x + fit.centre[0]) * c, (p.y + fit.centre[1]) * c, p.z * c])
+                return obs, Plan(p, fit, target, np.pi / 2 if p.rotated else 0.0, decision_ms), vetoed
             mask = obs.action_mask.copy()
             mask.flat[action] = False
             obs, vetoed = replace(obs, action_mask=mask), vetoed + 1
@@ -250,7 +319,7 @@ class Episode:
         uti = true_utilization(self.cell.true_boxes(), self.frame)
         kinds = ", ".join(f.kind for f in self.failures) or "none"
         self.recorder.composer.lines = (
-            f"seed {self.cfg.seed}  item {item + 1}  buffer {self.cfg.buffer_cm:g} cm {self.cfg.buffer_mode}"
+            f"seed {self.cfg.seed}  item {item + 1}  buffer {describe_buffer(self.cfg.buffer_cm, self.cfg.buffer_mode)}"
             f"  noise {self.cfg.noise}",
             f"packed {len(self.placed)}  utilization {100 * uti:.1f}%", f"failures: {kinds}")
 
@@ -277,10 +346,15 @@ class Episode:
             return f"no_heightmap: {hm.reason}"
         hm_err = np.abs(hm.heightmap * self.frame.cell - true_heightmap(self.cell.true_boxes(), self.frame))
         planned_on = close_gaps(hm.heightmap, self.heightmap_config.close_gaps_cells, self.bin_size[2])
-        cells = self.item_cells(m)
-        box_cells = (m.length / self.frame.cell, m.width / self.frame.cell)
-        obs, plan, vetoed = self.plan(planned_on, cells, box_cells,
-                                      self.cfg.support_noisy_tolerance_cells if hm.noisy else 0)
+        sigmas, vetoed = self.sigmas(m, hm.noisy), 0
+        for size in self.planned_sizes(m, sigmas):
+            cells = self.item_cells(size, m)
+            obs, plan, rejected = self.plan(planned_on, cells, (m.length, m.width),
+                                            self.cfg.support_noisy_tolerance_cells if hm.noisy else 0, sigmas,
+                                            hm.heightmap)
+            vetoed += rejected
+            if plan is not None:
+                break
         self.plans_rejected += vetoed
         if self.recorder is not None:
             chosen = None if plan is None else (plan.placement.x, plan.placement.y, plan.placement.l, plan.placement.w)
@@ -297,6 +371,10 @@ class Episode:
             return "failure"
         self.cell.settle(self.cfg.settle_s)
         self.placed.append(box)
+        c, (bx, by) = self.frame.cell, ((m.width, m.length) if plan.placement.rotated else (m.length, m.width))
+        x, y = target[:2] - self.frame.origin[:2]
+        self.believed.append(PlacedBox(x - bx / 2, x + bx / 2, y - by / 2, y + by / 2, plan.placement.z * c + m.height,
+                                       0.0 if sigmas is None else max(sigmas.across_length, sigmas.across_width)))
         final = self.cell.true_box(box)
         failures = [Failure(item, OUTCOME_KINDS[outcome.failure], outcome.detail)] if outcome.failure else []
         neighbours = {j: self.cell.true_box(j) for j in before}
@@ -309,6 +387,12 @@ class Episode:
             "true_mm": [_mm(v) for v in true_dims],
             "dim_error_mm": _mm(max(abs(a - b) for a, b in zip((m.length, m.width, m.height), true_dims))),
             "cells": list(cells),
+            "planned_mm": [_mm(v) for v in size],
+            "clearance_mm": [_mm(v) for v in plan.fit.clearance.as_list()],  # -x, +x, -y, +y in the bin
+            **({} if sigmas is None else {
+                "needed_mm": [_mm(v) for v in plan.fit.needed.as_list()],
+                "sigma_mm": dict(zip("xy", (_mm(v) for v in sigmas.along_axes(plan.placement.rotated))),
+                                 centre=_mm(sigmas.centre), yaw_deg=round(math.degrees(sigmas.yaw), 4))}),
             "plan": {k: getattr(plan.placement, k) for k in ("x", "y", "z", "rotated")},
             "target_mm": [_mm(v) for v in target], "final_mm": [_mm(v) for v in final.bottom_center],
             "placement_error_mm": _mm(np.linalg.norm(final.bottom_center[:2] - target[:2])),
@@ -325,10 +409,10 @@ class Episode:
     def record(self, end_reason: str, wall_s: float, setup_s: float) -> EpisodeRecord:
         cfg, packed = self.cfg, self.items
         reason, _, detail = end_reason.partition(": ")
+        warnings = self.cell.physics_warnings()
+        detail = "; ".join(filter(None, [detail, instability(warnings)]))
         planned_cells = sum(int(np.prod(it["cells"])) for it in packed)
-        b, mode = cfg.buffer_cm, cfg.buffer_mode
-        inflated_m3 = sum(inflated(l / 1000, b, mode) * inflated(w / 1000, b, mode) * h / 1000
-                          for l, w, h in (it["measured_mm"] for it in packed))
+        inflated_m3 = sum(it["planned_mm"][0] * it["planned_mm"][1] * it["measured_mm"][2] for it in packed) / 1e9
         loss = (planned_cells * self.frame.cell**3 - inflated_m3) / float(np.prod(self.frame.inner_size))
         return EpisodeRecord(
             episode=0, seed=cfg.seed, policy=cfg.policy, buffer_cm=cfg.buffer_cm, noise=cfg.noise,
@@ -347,6 +431,8 @@ class Episode:
             end_reason=reason, end_detail=detail[:MAX_DETAIL],
             decision_ms=round(float(np.mean([it["decision_ms"] for it in packed])), 3) if packed else None,
             plans_rejected=self.plans_rejected,
+            station_check=self.station_check,
+            physics_warnings=warnings,
             items=packed,
             **provenance(self.cell_config, cfg, getattr(self.policy, "checkpoint_sha256", "")),
         )
@@ -364,6 +450,8 @@ def run_episode(cell_config: CellConfig, cfg: EpisodeConfig, video: VideoOutput 
     try:
         with filming as ep.recorder, tqdm(total=limit, unit="item", desc=f"seed {cfg.seed}", disable=not progress,
                                           leave=False) as bar:
+            if ep.perception.measure.check_station:
+                ep.check_station()
             for item in range(limit):
                 ep.show_status(item)
                 reason = ep.step(item)

@@ -9,8 +9,9 @@ loader wants. The contact-force limit for `collision` is `motion.max_placement_f
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, replace
 
+from policy.bounds import SEEDS, check_fields, within
 from policy.errors import InputError
 
 # Beyond a few cm a buffer costs a whole box width of space per item and stops being a
@@ -19,34 +20,59 @@ MAX_BUFFER_CM = 5.0
 # How the buffer B inflates each measured footprint (length and width) before it is rounded
 # up to grid cells: `per_side` adds B on every side (neighbours stand 2B apart, the rule of
 # every figure before buffer modes), `gap` adds B/2 on every side (neighbours stand B apart;
-# the sum m + B is rounded up once, not each half).
-BUFFER_MODES = ("per_side", "gap")
+# the sum m + B is rounded up once, not each half). `adaptive` ignores B: each side that faces
+# something gets the margin the cell's own error estimate asks for (cell.planning.clearance).
+FIXED_BUFFER_MODES = ("per_side", "gap")
+BUFFER_MODES = (*FIXED_BUFFER_MODES, "adaptive")
+ADAPTIVE = "adaptive"
 
 
 def inflated(length_m: float, buffer_cm: float, mode: str) -> float:
-    """A measured edge with the buffer the mode adds to it, in metres."""
+    """A measured edge with the fixed buffer the mode adds to it, in metres."""
     return length_m + (2.0 if mode == "per_side" else 1.0) * buffer_cm / 100.0
+
+
+def buffer_label(buffer_cm: float, mode: str) -> str:
+    """How a record's buffer reads in tables and on the command line: `0.7`, or `adaptive`."""
+    return ADAPTIVE if mode == ADAPTIVE else f"{buffer_cm:g}"
+
+
+def with_buffer(cfg: "EpisodeConfig", buffer: float | str, mode: str | None = None) -> "EpisodeConfig":
+    """`cfg` with a buffer as the command line gives it: cm, or `adaptive`; `mode` a fixed
+    mode for a number (default: the config's, per_side where the config's is adaptive)."""
+    if buffer == ADAPTIVE:
+        if mode is not None:
+            raise InputError("the adaptive buffer has no --buffer-mode: give one or the other")
+        return replace(cfg, buffer_cm=0.0, buffer_mode=ADAPTIVE)
+    fixed = mode or (cfg.buffer_mode if cfg.buffer_mode != ADAPTIVE else "per_side")
+    return replace(cfg, buffer_cm=float(buffer), buffer_mode=fixed)
+
+
+def describe_buffer(buffer_cm: float, mode: str) -> str:
+    """`0.7 cm per_side`, or `adaptive`: for logs and the video's overlay."""
+    return ADAPTIVE if mode == ADAPTIVE else f"{buffer_cm:g} cm {mode}"
 
 
 @dataclass(frozen=True)
 class EpisodeConfig:
     policy: str = "gopt"
     checkpoint: str = ""  # "": the policy's shipped checkpoint
-    buffer_cm: float = 0.7  # the paper's real-cell buffer
+    buffer_cm: float = 0.7  # the paper's real-cell buffer (0 and unused when adaptive)
     buffer_mode: str = "per_side"  # BUFFER_MODES
     noise: str = "nominal"  # sensing noise profile (perception.noise)
     max_items: int = 0  # 0: until the source bin is empty or nothing fits
-    seed: int = 0
+    seed: int = within(0, SEEDS)
     # Failure thresholds.
-    tilt_limit_deg: float = 10.0  # a settled box tilted more than this has toppled
-    displacement_limit_mm: float = 10.0  # a placed neighbour moved more than this
-    rim_margin_mm: float = 5.0  # tolerated overhang past the walls or above the rim
-    settle_s: float = 1.5  # longest extra wait for the bin to come to rest after a release
-    # The cell's own check of the policy's choice (cell.support): the footprint centre must
+    tilt_limit_deg: float = within(10.0, "(0, 90]")  # a settled box tilted more than this has toppled
+    displacement_limit_mm: float = within(10.0, "(0, 1000]")  # a placed neighbour moved more than this
+    rim_margin_mm: float = within(5.0, "(0, 1000]")  # tolerated overhang past the walls or above the rim
+    settle_s: float = within(1.5, "(0, 60]")  # longest extra wait for the bin to come to rest after a release
+    # The cell's own check of the policy's choice (cell.planning.support): the footprint centre must
     # lie this far inside the support measured on the heightmap eroded by `support_erosion_cells`
-    support_margin_cells: float = 0.5
-    support_erosion_cells: int = 1
-    support_noisy_tolerance_cells: int = 1  # on a noisy heightmap, cells this close below carry too
+    # (0 turns that margin off)
+    support_margin_cells: float = within(0.5, "[0, 10]")
+    support_erosion_cells: int = within(1, "[0, 10]")
+    support_noisy_tolerance_cells: int = within(1, "[0, 10]")  # on a noisy heightmap, cells this close below carry too
 
     def __post_init__(self) -> None:
         """InputError for values no experiment means."""
@@ -54,14 +80,8 @@ class EpisodeConfig:
             raise InputError(f"buffer must be between 0 and {MAX_BUFFER_CM:g} cm, got {self.buffer_cm:g}")
         if self.buffer_mode not in BUFFER_MODES:
             raise InputError(f"buffer mode must be one of {', '.join(BUFFER_MODES)}, got {self.buffer_mode!r}")
+        if self.buffer_mode == ADAPTIVE and self.buffer_cm != 0:
+            raise InputError(f"the adaptive buffer sizes itself: leave buffer_cm at 0, got {self.buffer_cm:g}")
         if self.max_items < 0:
             raise InputError(f"max items must be positive (0: no cap), got {self.max_items}")
-        for f in fields(self):
-            if f.name.endswith(("_deg", "_mm", "_s")):
-                value = getattr(self, f.name)
-                if not (math.isfinite(value) and value > 0):
-                    raise InputError(f"episode.{f.name} must be a positive number, got {value}")
-            elif f.name.endswith("_cells"):  # the support check's margins: 0 turns one off
-                value = getattr(self, f.name)
-                if not (math.isfinite(value) and value >= 0):
-                    raise InputError(f"episode.{f.name} must be 0 or more, got {value}")
+        check_fields(self, "episode")

@@ -83,8 +83,14 @@ class EpisodeRecord:
     boxes_lost: int = 0  # boxes that ended in neither bin (fell off the heap over the source rim, dropped)
     # max_items | source_empty | no_fit | no_stable_fit | failure | unpickable | unmeasurable | no_heightmap | error
     end_reason: str = ""
-    plans_rejected: int = 0  # the policy's choices the cell's support check vetoed, over all items
+    plans_rejected: int = 0  # the policy's choices the cell's checks (support, clearance) vetoed, over all items
+    # the station's check on the empty cup (perception.station_check): {} when off, else the
+    # error it took out (shift mm, tilt mm per m) or why it could not see the lip
+    station_check: dict[str, Any] = field(default_factory=dict)
     end_detail: str = ""  # what perception or the cell said, for the reasons that need it
+    # MuJoCo's warnings in the episode by kind, only those that fired (cell.sim.Cell.physics_warnings);
+    # records written before the field read as {}
+    physics_warnings: dict[str, int] = field(default_factory=dict)
     setup_s: float = 0.0  # wall time of building the cell (scene, pile drop, IK seeds), part of wall_s
     decision_ms: float | None = None  # mean planning latency (PG + policy), host-dependent
     items: list[dict[str, Any]] = field(default_factory=list)  # per-item details

@@ -57,6 +57,9 @@ IN_POSITION_POLL_S = 0.02  # how often the in-position check reads the TCP
 # 12): the approach turns towards vertical in these steps when the wrist cannot follow the normal
 APPROACH_TILT_TOLERANCE_DEG = 8.0
 APPROACH_TILT_STEP_DEG = 4.0
+# `Cell.physics_warnings` kinds for NaN or huge positions, velocities or accelerations: the
+# simulation went unstable and MuJoCo reset it, so what followed is no episode
+UNSTABLE_WARNINGS = ("badqpos", "badqvel", "badqacc")
 
 
 def footprint_extent_xy(footprint: tuple[float, float], yaw: float) -> np.ndarray:
@@ -320,6 +323,13 @@ class Cell:
         dist = scratch.contact.dist[: scratch.ncon][involves_box]
         return float(max(0.0, -dist.min())) if dist.size else 0.0
 
+    def physics_warnings(self) -> dict[str, int]:
+        """MuJoCo's warnings (`mjData.warning`) since the cell was built, by kind, only those
+        that fired: e.g. {"contactfull": 3}. The bad-value kinds (UNSTABLE_WARNINGS) mean the
+        simulation went unstable and MuJoCo reset it, which also cleared the earlier counts."""
+        return {mujoco.mjtWarning(i).name.removeprefix("mjWARN_").lower(): int(w.number)
+                for i, w in enumerate(self.data.warning) if w.number}
+
     def tcp_pose(self) -> tuple[np.ndarray, np.ndarray]:
         return self.data.site_xpos[self.tcp_site].copy(), self.data.site_xmat[self.tcp_site].reshape(3, 3).copy()
 
@@ -485,18 +495,19 @@ class Cell:
         """Index of the box in the cup, None when empty (also after a drop: see `last_drop`)."""
         return self.suction.held
 
-    def present_at_station(self) -> TcpPose:
-        """Hold the box over the up-looking camera; returns the TCP pose there (known to the cell).
+    def present_at_station(self, lower_m: float = 0.0) -> TcpPose:
+        """Hold the box (or the empty cup, `lower_m` below the usual height) over the up-looking
+        camera; returns the TCP pose there (known to the cell).
 
         If the cup lets go on the way, `held` is None afterwards and `last_drop` says why."""
         mon = _Monitor()
-        pose = self._to_station(mon)
+        pose = self._to_station(mon, lower_m)
         self._hold(self.config.motion.station_dwell, mon)
         return pose
 
-    def _to_station(self, monitor: _Monitor | None) -> TcpPose:
+    def _to_station(self, monitor: _Monitor | None, lower_m: float = 0.0) -> TcpPose:
         cam = self.config.cameras.station
-        pose = TcpPose(np.array([cam.pos[0], cam.pos[1], self.transfer_z["station"]]), 0.0)
+        pose = TcpPose(np.array([cam.pos[0], cam.pos[1], self.transfer_z["station"] - lower_m]), 0.0)
         failure = self._transfer(pose, "station", monitor=monitor)
         if failure:
             raise RuntimeError(f"measurement station unreachable: {failure}")  # checked at construction
@@ -760,6 +771,12 @@ class Cell:
             if abs(q[j] + 2 * np.pi * k) <= 2 * np.pi - UNWRAP_MARGIN:
                 out[j] = q[j] + 2 * np.pi * k
         return out
+
+
+def instability(warnings: dict[str, int]) -> str:
+    """What an episode's end detail says of `Cell.physics_warnings()` that went unstable ("" if none did)."""
+    bad = [f"{kind} x{n}" for kind, n in warnings.items() if kind in UNSTABLE_WARNINGS]
+    return f"physics went unstable ({', '.join(bad)}): MuJoCo reset the simulation" if bad else ""
 
 
 def _tilt_towards_vertical(normal: np.ndarray, tilt: float, turn: float) -> np.ndarray:

@@ -26,7 +26,7 @@ from typing import Any, Callable, Iterator, Sequence
 
 from tqdm import tqdm
 
-from cell.episode_config import EpisodeConfig
+from cell.episode_config import EpisodeConfig, with_buffer
 from cell.records import JsonlAppender, crash_record, make_out_dir, provenance, read_jsonl
 from policy.errors import InputError
 from policy.registry import checkpoint_sha256
@@ -71,17 +71,17 @@ def made_by_files(cell_config: Any, cfg: EpisodeConfig) -> dict[str, str]:
 
 
 def grid_jobs(
-    cell_config: Any, base: EpisodeConfig, buffers: Sequence[float], noises: Sequence[str],
+    cell_config: Any, base: EpisodeConfig, buffers: Sequence[float | str], noises: Sequence[str],
     episodes: int, policies: Sequence[str] = (),
 ) -> list[Job]:
-    """Policies x buffers x noises x `episodes` seeds; every cell of the grid gets the same
-    seeds (`policies` empty: the base config's policy alone)."""
+    """Policies x buffers (cm, or `adaptive`) x noises x `episodes` seeds; every cell of the grid
+    gets the same seeds (`policies` empty: the base config's policy alone)."""
     jobs = []
     for policy in policies or (base.policy,):
         for noise in noises:
             for buffer in buffers:
                 for i in range(episodes):
-                    cfg = dataclasses.replace(base, policy=policy, buffer_cm=float(buffer), noise=noise,
+                    cfg = dataclasses.replace(with_buffer(base, buffer), policy=policy, noise=noise,
                                               seed=base.seed + i)
                     jobs.append(Job(i, cfg, episode_key(cell_config, cfg)))
     return jobs

@@ -16,6 +16,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from cell.episode_config import ADAPTIVE, buffer_label
 from cell.records import FAILURE_KINDS
 from policy.files import atomic_output
 
@@ -46,18 +47,31 @@ def _mean(values: Sequence[float]) -> float:
     return float(np.mean(values)) if len(values) else math.nan
 
 
-def group_of(record: dict[str, Any]) -> tuple[str, str, float]:
-    """The sweep row an episode belongs to: (policy, noise, buffer)."""
-    return record["policy"], record["noise"], record["buffer_cm"]
+def group_of(record: dict[str, Any]) -> tuple[str, str, str]:
+    """The sweep row an episode belongs to: (policy, noise, buffer label: `0.7` or `adaptive`)."""
+    return record["policy"], record["noise"], buffer_label(record["buffer_cm"], record.get("buffer_mode", "per_side"))
+
+
+def buffer_order(label: str) -> tuple[bool, float]:
+    """Fixed buffers by size, then adaptive."""
+    return (True, 0.0) if label == ADAPTIVE else (False, float(label))
+
+
+def per_side_cm(records: Sequence[dict[str, Any]]) -> float:
+    """What the buffer added to each side of a box, on average over the packed items (cm):
+    B for a fixed per_side buffer, B/2 for gap, the clearance the adaptive one planned."""
+    grown = [(p - m) / 2 for r in records for it in r["items"] if "planned_mm" in it
+             for p, m in zip(it["planned_mm"], it["measured_mm"][:2])]
+    return float(np.mean(grown)) / 10 if grown else math.nan
 
 
 def sweep_rows(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     """One row per (policy, noise, buffer), sorted in that order."""
-    groups: dict[tuple[str, str, float], list[dict[str, Any]]] = {}
+    groups: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
     for r in records:
         groups.setdefault(group_of(r), []).append(r)
     rows = []
-    for (policy, noise, buffer), rs in sorted(groups.items()):
+    for (policy, noise, buffer), rs in sorted(groups.items(), key=lambda kv: (*kv[0][:2], buffer_order(kv[0][2]))):
         n = len(rs)
         ok = [r for r in rs if r["success"]]
         failed = n - len(ok)
@@ -67,7 +81,9 @@ def sweep_rows(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
         placement = [r["placement_error_mm"]["mean"] for r in rs if r["placement_error_mm"]["mean"] is not None]
         placement_max = [r["placement_error_mm"]["max"] for r in rs if r["placement_error_mm"]["max"] is not None]
         row: dict[str, Any] = {
-            "policy": policy, "buffer_cm": buffer, "noise": noise, "episodes": n, "successes": len(ok),
+            "policy": policy, "buffer": buffer, "buffer_cm": rs[0]["buffer_cm"],
+            "buffer_mode": rs[0].get("buffer_mode", "per_side"), "per_side_cm": per_side_cm(rs),
+            "noise": noise, "episodes": n, "successes": len(ok),
             "success_rate": len(ok) / n, "failure_rate": failed / n,
             "failure_rate_ci_lo": fail_lo, "failure_rate_ci_hi": fail_hi,
             "utilization_mean": _mean([r["utilization"] for r in rs]),
@@ -78,6 +94,7 @@ def sweep_rows(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
             "placement_error_mm_max": max(placement_max) if placement_max else math.nan,
             "plans_rejected": sum(r.get("plans_rejected", 0) for r in rs),
             "crashed": sum(1 for r in rs if r.get("error")),
+            "physics_warnings": sum(sum(r.get("physics_warnings", {}).values()) for r in rs),  # MuJoCo's, all kinds
         }
         for kind in FAILURE_KINDS:
             row[f"failures_{kind}"] = sum(1 for r in rs for f in r["failures"] if f["kind"] == kind)
@@ -110,7 +127,8 @@ def write_plot(rows: Sequence[dict[str, Any]], path: str | Path) -> None:
     fig, (ax_u, ax_f) = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
     policies = sorted({r["policy"] for r in rows})
     for policy, noise in sorted({(r["policy"], r["noise"]) for r in rows}):
-        rs = sorted((r for r in rows if (r["policy"], r["noise"]) == (policy, noise)), key=lambda r: r["buffer_cm"])
+        mine = [r for r in rows if (r["policy"], r["noise"]) == (policy, noise)]
+        rs = sorted((r for r in mine if r["buffer"] != ADAPTIVE), key=lambda r: r["buffer_cm"])
         b = [r["buffer_cm"] for r in rs]
         label = noise if len(policies) == 1 else f"{policy}, {noise}"
         line, = ax_u.plot(b, [100 * r["utilization_success_mean"] for r in rs], "o-", label=label)
@@ -119,8 +137,16 @@ def write_plot(rows: Sequence[dict[str, Any]], path: str | Path) -> None:
         ax_f.plot(b, [100 * r["failure_rate"] for r in rs], "o-", color=line.get_color(), label=label)
         ax_f.fill_between(b, [100 * r["failure_rate_ci_lo"] for r in rs],
                           [100 * r["failure_rate_ci_hi"] for r in rs], color=line.get_color(), alpha=0.2)
-    modes = sorted({r.get("buffer_mode", "per_side") for r in rows})
-    xlabel = "buffer (cm, " + " / ".join("per side" if m == "per_side" else "gap between boxes" for m in modes) + ")"
+        # adaptive: a star at the clearance it planned per side on average
+        for r in (r for r in mine if r["buffer"] == ADAPTIVE):
+            kw = dict(marker="*", markersize=14, color=line.get_color(), markeredgecolor="black", linestyle="none")
+            ax_u.errorbar([r["per_side_cm"]], [100 * r["utilization_success_mean"]], label=f"{label}, adaptive",
+                          yerr=[[100 * (r["utilization_success_mean"] - r["utilization_success_ci_lo"])],
+                                [100 * (r["utilization_success_ci_hi"] - r["utilization_success_mean"])]], **kw)
+            ax_f.plot([r["per_side_cm"]], [100 * r["failure_rate"]], label=f"{label}, adaptive", **kw)
+    modes = sorted({r.get("buffer_mode", "per_side") for r in rows} - {ADAPTIVE})
+    xlabel = "buffer (cm, " + " / ".join(["per side" if m == "per_side" else "gap between boxes" for m in modes]
+                                         + (["adaptive: its mean per side"] if ADAPTIVE in {r["buffer"] for r in rows} else [])) + ")"
     ax_u.set(xlabel=xlabel, ylabel="utilization, successful episodes (%)", title="Utilization (95% bootstrap CI)")
     ax_f.set(xlabel=xlabel, ylabel="failed episodes (%)", ylim=(-2, 102), title="Failure rate (95% Wilson CI)")
     for ax in (ax_u, ax_f):
@@ -179,7 +205,7 @@ def _count_labels(labels: list[str]) -> str:
 
 def markdown_table(rows: Sequence[dict[str, Any]], records: Sequence[dict[str, Any]]) -> str:
     """The README's sweep table: one line per row of `sweep_rows(records)`."""
-    ends: dict[tuple[str, str, float], dict[str, list[str]]] = {}
+    ends: dict[tuple[str, str, str], dict[str, list[str]]] = {}
     for r in records:
         end = episode_end(r)
         if end is not None:
@@ -189,24 +215,25 @@ def markdown_table(rows: Sequence[dict[str, Any]], records: Sequence[dict[str, A
         return "-" if math.isnan(v) else f"{100 * v:.1f}%"
 
     lines = [
-        "| policy | noise | buffer cm | successes | utilization, successful (95% CI) | all episodes | items "
+        "| policy | noise | buffer (cm) | successes | utilization, successful (95% CI) | all episodes | items "
         "| episodes ended by a placement failure (its first kind) | pick-side ends | placement error mm mean / max "
-        "| plans rejected |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| plans rejected | physics warnings |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for row in sorted(rows, key=lambda r: (r["policy"], r["noise"] != "nominal", r["noise"], r["buffer_cm"])):
-        side = ends.get((row["policy"], row["noise"], row["buffer_cm"]), {})
+    for row in sorted(rows, key=lambda r: (r["policy"], r["noise"] != "nominal", r["noise"], buffer_order(r["buffer"]))):
+        side = ends.get((row["policy"], row["noise"], row["buffer"]), {})
         placement = side.get(PLACEMENT, [])
         ci = row["utilization_success_ci_lo"], row["utilization_success_ci_hi"]
         uti = pct(row["utilization_success_mean"])
         if not math.isnan(ci[0]):
             uti += f" ({100 * ci[0]:.1f}-{100 * ci[1]:.1f})"
         lines.append(
-            f"| {row['policy']} | {row['noise']} | {row['buffer_cm']:g} | {row['successes']}/{row['episodes']} | {uti} "
+            f"| {row['policy']} | {row['noise']} | {row['buffer']} | {row['successes']}/{row['episodes']} | {uti} "
             f"| {pct(row['utilization_mean'])} | {row['items_packed_mean']:.1f} "
             f"| {len(placement)}{f' ({_count_labels(placement)})' if placement else ''} "
             f"| {_count_labels(side.get(PICK_SIDE, [])) or 0} "
-            f"| {row['placement_error_mm_mean']:.2f} / {row['placement_error_mm_max']:.1f} | {row['plans_rejected']} |"
+            f"| {row['placement_error_mm_mean']:.2f} / {row['placement_error_mm_max']:.1f} | {row['plans_rejected']} "
+            f"| {row['physics_warnings']} |"
         )
     return "\n".join(lines) + "\n"
 

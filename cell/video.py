@@ -12,6 +12,7 @@ frame: a frame costs two RGB renders, one paste and one encode.
 
 from __future__ import annotations
 
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,7 +22,7 @@ import cv2
 import numpy as np
 
 from policy.errors import InputError
-from policy.files import atomic_output
+from policy.files import atomic_output, remove_stale_partials
 
 FONT = cv2.FONT_HERSHEY_SIMPLEX
 
@@ -52,6 +53,8 @@ class VideoWriter:
 
         self.settings = settings
         self.frames = 0
+        for stale in remove_stale_partials(Path(path).parent, ".mp4"):
+            print(f"gopt-cell: removed {stale}, the partial video of a run that was killed", file=sys.stderr)
         self._atomic = atomic_output(path)
         tmp = self._atomic.__enter__()
         self._gen = imageio_ffmpeg.write_frames(

@@ -54,6 +54,7 @@ from perception.fusion import ViewEvidence, fuse_views
 from perception.rim import level_to_rim
 from perception.rim_shift import RimShiftConfig, rim_shift
 from perception.surface import stereo_noise_coefficient, surface_points
+from policy.bounds import check_fields, one_of, within
 
 
 @dataclass(frozen=True)
@@ -75,42 +76,45 @@ class BinGrid:
 class HeightmapConfig:
     """Parameters of the depth -> heightmap pipeline (all settable from the cell config)."""
 
-    median_px: int = 5  # median filter aperture on the point heights (0, 3 or 5)
-    median_max_change_m: float = 0.01  # larger changes are steps, not noise: kept as seen
-    max_above_rim_m: float = 0.1  # higher points are not bin content (arm, wrong camera)
-    steep_slope: float = 2.0  # |dz| / |dxy| above which a point lies on a side face
+    median_px: int = one_of(5, (0, 3, 5))  # median filter aperture on the point heights (0: none)
+    median_max_change_m: float = within(0.01, "[0, 1]")  # larger changes are steps, not noise: kept as seen
+    max_above_rim_m: float = within(0.1, "[0, 2]")  # higher points are not bin content (arm, wrong camera)
+    steep_slope: float = within(2.0, "(0, 100]")  # |dz| / |dxy| above which a point lies on a side face
     # points this close to an inner wall are the wall (shifted by calibration error), not
     # content: about 3 sigma of the nominal calibration's lateral error at 1 m. A smaller
     # margin shows walls inside the bin (safe, costs border cells); cells in the band
     # take their neighbours' heights
-    wall_margin_m: float = 0.006
+    wall_margin_m: float = within(0.006, "[0, 0.1]")
     # ... wider for a view that shows rim-height points further inside (a farther or tilted
     # camera's calibration error: up to 9 mm for the cell's side cameras), up to this
-    max_wall_margin_m: float = 0.012
-    edge_step_m: float = 0.002  # height step between neighbours that makes an occluding edge
+    max_wall_margin_m: float = within(0.012, "[0, 0.1]")
+    edge_step_m: float = within(0.002, "(0, 0.5]")  # height step between neighbours that makes an occluding edge
     # next to a missing pixel the real occluding edge may lie this many pixels further (a
     # sensor drops the mixed pixels at a step; `nominal` half of those within 1 px): the
     # occlusion ray starts there, so the dropped pixel does not lower the bound
-    missing_edge_px: float = 1.0
-    ceil_tolerance: float = 0.05  # cells: the least rounding margin, h -> ceil(h / cell - tol)
-    noise_sigmas: float = 3.0  # rounding margin = this x the frame's depth noise (rim spread) ...
-    max_round_margin_m: float = 0.002  # ... at most this: the place's release gap (motion.release_gap)
+    missing_edge_px: float = within(1.0, "[0, 20]")
+    ceil_tolerance: float = within(0.05, "[0, 1)")  # cells: the least rounding margin, h -> ceil(h / cell - tol)
+    noise_sigmas: float = within(3.0, "[0, 10]")  # rounding margin = this x the frame's depth noise (rim spread) ...
+    max_round_margin_m: float = within(0.002, "[0, 0.05]")  # ... at most this: the place's release gap (motion.release_gap)
     level_on_rim: bool = True  # refer heights to the rim plane fitted in each frame (perception.rim)
     # ... and register each frame sideways on the rim (perception.rim_shift): a side camera's
     # calibration error moves its points up to ~10 mm sideways, which put the walls inside the bin
     register_on_rim: bool = True
-    rim_wall_m: float = 0.008  # the bin's wall thickness, the rim band's width (the cell sets it from its bin)
+    rim_wall_m: float = within(0.008, "[0.002, 0.05]")  # the bin's wall thickness, the rim band's width (the cell sets it from its bin)
     # a depth noise (at the bin floor) above this (`nominal` reaches 2.4 mm from the side
     # cameras, `high` 4-8 mm) gets two more median passes: one 5 x 5 pass
     # leaves a quarter of it, and the per-cell maximum of many such points stands a cell high
-    multi_median_sigma_m: float = 0.003
-    fill_iterations: int = 2  # cells without points take seen neighbours' heights this far
+    multi_median_sigma_m: float = within(0.003, "[0, 1]")
+    fill_iterations: int = within(2, "[0, 100]")  # cells without points take seen neighbours' heights this far
     # for planning (`close_gaps`, applied by the episode): gaps narrower than this many cells
     # (between boxes, or a box and a wall) rise to their lower side (a grey closing, never
     # lower): no box stands in them, and their floor, once a second view sees it, only
     # crowds the planner's list of empty spaces (the lowest 80 are kept); 0: off
-    close_gaps_cells: int = 5
-    min_coverage: float = 0.5  # fraction of cells observed for the heightmap to be valid
+    close_gaps_cells: int = within(5, "[0, 100]")
+    min_coverage: float = within(0.5, "[0, 1]")  # fraction of cells observed for the heightmap to be valid
+
+    def __post_init__(self) -> None:
+        check_fields(self, "perception.heightmap")
 
 
 @dataclass(frozen=True)

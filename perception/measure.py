@@ -28,16 +28,23 @@ from numba import njit
 from perception.camera import DepthFrame, Pose, pixel_rays
 from perception.fitting import min_area_rect, plane_fit, robust_sigma
 from perception.surface import surface_normals
+from policy.bounds import check_fields, within
 
 
 @dataclass(frozen=True)
 class MeasureConfig:
-    cup_clearance_m: float = 0.003  # pixels at least this far below the cup plane are box
-    max_box_m: float = 0.4  # and at most this far (beyond is the camera's housing or floor)
-    face_band_m: float = 0.002  # bottom-face pixels lie within this of the face plane
-    min_face_px: int = 100
-    max_tilt_deg: float = 3.0  # bottom face tilted more than this to the cup plane: not measured
-    normal_px: int = 6  # half-width of the pixel differences the tilt's normals come from (noise)
+    cup_clearance_m: float = within(0.003, "[0, 0.1]")  # pixels at least this far below the cup plane are box
+    max_box_m: float = within(0.4, "(0, 2]")  # and at most this far (beyond is the camera's housing or floor)
+    face_band_m: float = within(0.002, "(0, 0.1]")  # bottom-face pixels lie within this of the face plane
+    min_face_px: int = within(100, "[1, 1000000]")
+    max_tilt_deg: float = within(3.0, "(0, 90)")  # bottom face tilted more than this to the cup plane: not measured
+    normal_px: int = within(6, "[1, 50]")  # half-width of the pixel differences the tilt's normals come from (noise)
+    # the station checks its calibration on the empty cup at the start of an episode and
+    # takes the error it sees out of every offset (perception.station_check; the cell does it)
+    check_station: bool = True
+
+    def __post_init__(self) -> None:
+        check_fields(self, "perception.measure")
 
 
 @dataclass(frozen=True)
@@ -52,6 +59,10 @@ class BoxMeasurement:
     yaw: float = 0.0  # rad, angle of the length axis from the cup's x axis, in (-pi/2, pi/2]
     offset: np.ndarray = field(default_factory=lambda: np.zeros(2))  # m, box centre in the cup's xy plane
     face_px: int = 0
+    # m, one sigma of a side's fitted position: the edge points' RMS distance from the fitted
+    # rectangle over the root of a side's share of them, and the pixel pitch's quantisation
+    # (what the adaptive clearance sizes from)
+    edge_sigma: float = 0.0
 
     def center_in_tcp(self) -> np.ndarray:
         return np.array([self.offset[0], self.offset[1], self.height / 2.0])
@@ -175,6 +186,8 @@ def measure_box(frame: DepthFrame, tcp: Pose, cfg: MeasureConfig = MeasureConfig
     xy = to_tcp.apply(cam_pts)[:, :2].astype(np.float32)
     center, e1, e2 = min_area_rect(xy)
     pitch = float(np.median(s)) / intr.fx
+    local = np.abs((xy - center) @ np.stack([e1 / np.linalg.norm(e1), e2 / np.linalg.norm(e2)], axis=1))
+    to_edge = np.minimum(np.linalg.norm(e1) / 2 - local[:, 0], np.linalg.norm(e2) / 2 - local[:, 1])
     return BoxMeasurement(
         ok=True,
         reason="",
@@ -184,4 +197,6 @@ def measure_box(frame: DepthFrame, tcp: Pose, cfg: MeasureConfig = MeasureConfig
         yaw=wrap_half_turn(float(np.arctan2(e1[1], e1[0]))),
         offset=center,
         face_px=face_px,
+        # a side is fitted to its quarter of the contour's points; the pixel grid stays
+        edge_sigma=float(np.sqrt(np.mean(to_edge**2) / max(1.0, len(to_edge) / 4) + pitch**2 / 12)),
     )

@@ -38,29 +38,33 @@ from perception.measure import wrap_half_turn
 from perception.rim import RimConfig, level_to_rim
 from perception.rim_shift import RimShiftConfig, rim_shift
 from perception.surface import stereo_noise_coefficient, surface_normals, surface_points
+from policy.bounds import check_fields, one_of, within
 
 
 @dataclass(frozen=True)
 class PickConfig:
-    median_px: int = 5
-    median_max_change_m: float = 0.01  # a height the median moves further sits on a step and keeps its own ...
-    spike_sigmas: float = 5.0  # ... unless within this many depth-noise sigmas (a noise spike, not a step)
-    steep_slope: float = 1.0  # faces steeper than 45 degrees are sides, not tops
-    edge_step_m: float = 0.004  # height step between neighbouring pixels that splits faces
-    crease_deg: float = 15.0  # normal change over normal_px pixels that splits faces ...
-    crease_noise_factor: float = 2.5  # ... or this times the frame's median normal change, if more (noise)
-    normal_px: int = 4  # half-width of the pixel differences the normals come from (noise)
-    min_height_m: float = 0.02  # points lower than this above the bin floor are floor
-    min_face_px: int = 300
-    max_tilt_deg: float = 35.0  # the cell approaches a tilted face square-on up to this
-    cup_radius_m: float = 0.02
-    wall_clearance_m: float = 0.005  # from the cup's rim to an inner wall
-    head_radius_m: float = 0.035  # around the suction point nothing may stand higher ...
-    head_clearance_m: float = 0.005  # ... than the face plus this (tool clearance)
-    plane_band_m: float = 0.003  # face points lie within this of the face plane, or 3 sigmas of the filtered depth noise
-    raster_m: float = 0.002  # cell of the raster on which the cup's disk is fitted into a face
+    median_px: int = one_of(5, (0, 3, 5))
+    median_max_change_m: float = within(0.01, "[0, 1]")  # a height the median moves further sits on a step and keeps its own ...
+    spike_sigmas: float = within(5.0, "[0, 100]")  # ... unless within this many depth-noise sigmas (a noise spike, not a step)
+    steep_slope: float = within(1.0, "(0, 100]")  # faces steeper than 45 degrees are sides, not tops
+    edge_step_m: float = within(0.004, "(0, 0.5]")  # height step between neighbouring pixels that splits faces
+    crease_deg: float = within(15.0, "(0, 180]")  # normal change over normal_px pixels that splits faces ...
+    crease_noise_factor: float = within(2.5, "[0, 100]")  # ... or this times the frame's median normal change, if more (noise)
+    normal_px: int = within(4, "[1, 50]")  # half-width of the pixel differences the normals come from (noise)
+    min_height_m: float = within(0.02, "[0, 1]")  # points lower than this above the bin floor are floor
+    min_face_px: int = within(300, "[1, 1000000]")
+    max_tilt_deg: float = within(35.0, "[0, 90)")  # the cell approaches a tilted face square-on up to this
+    cup_radius_m: float = within(0.02, "[0.005, 0.05]")
+    wall_clearance_m: float = within(0.005, "[0, 0.1]")  # from the cup's rim to an inner wall
+    head_radius_m: float = within(0.035, "[0, 0.5]")  # around the suction point nothing may stand higher ...
+    head_clearance_m: float = within(0.005, "[0, 0.5]")  # ... than the face plus this (tool clearance)
+    plane_band_m: float = within(0.003, "(0, 0.1]")  # face points lie within this of the face plane, or 3 sigmas of the filtered depth noise
+    raster_m: float = within(0.002, "[0.0005, 0.05]")  # cell of the raster on which the cup's disk is fitted into a face
     register_on_rim: bool = True  # refer each frame to the source bin's rim: heights (perception.rim) and sideways
-    rim_wall_m: float = 0.008  # the source bin's wall thickness, the rim band's width (perception.rim_shift; the cell sets it from its bin)
+    rim_wall_m: float = within(0.008, "[0.002, 0.05]")  # the source bin's wall thickness, the rim band's width (perception.rim_shift; the cell sets it from its bin)
+
+    def __post_init__(self) -> None:
+        check_fields(self, "perception.picking")
 
 
 @dataclass(frozen=True)

@@ -16,7 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from policy.errors import InputError, check_seed
+from policy.bounds import check_seed
+from policy.errors import InputError
 from policy.files import atomic_write
 
 DEFAULT_DATASET = Path(__file__).parent / "data" / "rs10_test.npz"

@@ -8,10 +8,3 @@ is a bug and keeps its traceback. `policy` is the lowest layer, so `perception` 
 
 class InputError(ValueError):
     """Invalid user input: bad argument, unreadable file, impossible configuration."""
-
-
-def check_seed(seed) -> int:
-    """`seed` as an int; InputError unless it is a non-negative integer (all numpy and torch take)."""
-    if int(seed) != seed or seed < 0:
-        raise InputError(f"a seed must be a non-negative integer, got {seed}")
-    return int(seed)

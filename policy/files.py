@@ -6,6 +6,7 @@ import contextlib
 import functools
 import hashlib
 import os
+import re
 import secrets
 from pathlib import Path
 from typing import Callable, Iterator
@@ -27,6 +28,31 @@ def atomic_output(path: str | Path) -> Iterator[Path]:
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
+
+
+_PARTIAL = re.compile(r"\..*\.(\d+)-[0-9a-f]{8}\.partial(\.\w+)?")  # atomic_output's temporary names
+
+
+def remove_stale_partials(folder: str | Path, suffix: str) -> list[Path]:
+    """Delete the temporary files of `atomic_output` with `suffix` in `folder` whose writer is
+    no longer running (killed with SIGKILL, its `finally` never ran); returns them."""
+    removed = []
+    for tmp in Path(folder).glob(f".*.partial{suffix}"):
+        match = _PARTIAL.fullmatch(tmp.name)
+        if match and not _running(int(match[1])):
+            tmp.unlink(missing_ok=True)
+            removed.append(tmp)
+    return removed
+
+
+def _running(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # alive, another user's
+        pass
+    return True
 
 
 def atomic_write(path: str | Path, write: Callable[[Path], object]) -> None:

@@ -16,10 +16,11 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from policy.bounds import check_fields, within
+
 Transformer = Literal["pt", "none", "mlp"]
 TRANSFORMERS: tuple[str, ...] = ("pt", "none", "mlp")
 Init = Literal["torch", "orthogonal"]
-INITS: tuple[str, ...] = ("torch", "orthogonal")
 
 
 @dataclass(frozen=True)
@@ -27,9 +28,9 @@ class NetworkConfig:
     """Shape of the network. `transformer`: "pt" (the paper), "none" (GOPT w/o PT),
     "mlp" (GOPT-MLP: per-token MLP blocks in place of the attention layers)."""
 
-    embed_dim: int = 128
-    n_blocks: int = 3
-    n_heads: int = 1
+    embed_dim: int = within(128, "[1, 1024]")
+    n_blocks: int = within(3, "[0, 16]")
+    n_heads: int = within(1, "[1, 64]")
     transformer: Transformer = "pt"
     # The score map divided by sqrt(embed_dim), as attention scores are (the shipped
     # checkpoint), or not (the reference implementation), which starts with ~11x sharper
@@ -41,19 +42,12 @@ class NetworkConfig:
     init: Init = "torch"
     # Hidden width of the transformer's (and GOPT-MLP's) MLPs in units of embed_dim: 1 is
     # the paper's {128, 128} (the shipped checkpoint), 2 the reference implementation's 256.
-    ffn_expansion: int = 1
+    ffn_expansion: int = within(1, "[1, 16]")
 
     def __post_init__(self):
-        """ValueError for a shape no network can take (a config file's typo fails here,
-        before anything is built or written)."""
-        if self.transformer not in TRANSFORMERS:
-            raise ValueError(f"transformer must be one of {TRANSFORMERS}, got {self.transformer!r}")
-        if self.init not in INITS:
-            raise ValueError(f"init must be one of {INITS}, got {self.init!r}")
-        for name, least in (("embed_dim", 1), ("n_blocks", 0), ("n_heads", 1), ("ffn_expansion", 1)):
-            value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or value < least:
-                raise ValueError(f"{name} must be a whole number >= {least}, got {value!r}")
+        """InputError (a ValueError) for a shape no network can take (a config file's typo
+        fails here, before anything is built or written)."""
+        check_fields(self, "network")
         if self.embed_dim % self.n_heads:
             raise ValueError(f"embed_dim {self.embed_dim} is not a multiple of n_heads {self.n_heads}")
 

@@ -17,7 +17,6 @@ hardware has bf16 arithmetic (`native_bf16`); elsewhere the run uses fp32 and sa
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import asdict, dataclass, field, fields
 
@@ -25,60 +24,48 @@ import numpy as np
 import torch
 
 from policy.env import BatchedPackingEnv
-from policy.errors import InputError, check_seed
+from policy.bounds import SEEDS, check_fields, one_of, within
+from policy.dataset import MAX_BIN_SIDE
+from policy.errors import InputError
 from policy.network import GOPTNetwork, NetworkConfig, masked_entropy, masked_log_softmax
-from policy.observation import N_EMS, reindex_action
+from policy.observation import N_EMS, NORMALIZATIONS, reindex_action
 
 PAD_MULTIPLE = 8  # batches are padded to a multiple of this many EMSs: oneDNN then meets few matrix shapes
 OBS_KEYS = ("ems", "ems_mask", "item", "action_mask", "n_ems")
 # Adam's step size: at most 1 (the paper's is 7e-5); 0 is allowed here, it freezes the weights
 # (`gopt-cell train --learning-rate` asks for more than 0)
 MAX_LEARNING_RATE = 1.0
+MAX_TOTAL_STEPS = 10**12
 
 
 @dataclass(frozen=True)
 class PPOConfig:
     """Defaults are the paper's (Tianshou PPO in the reference implementation)."""
 
-    num_envs: int = 128
-    num_steps: int = 5  # steps per env per update: 5 x 128 = 640 samples
-    minibatch_size: int = 128
-    update_epochs: int = 1
-    learning_rate: float = 7e-5
+    num_envs: int = within(128, "[1, 4096]")
+    num_steps: int = within(5, "[1, 10000]")  # steps per env per update: 5 x 128 = 640 samples
+    minibatch_size: int = within(128, "[1, 1048576]")
+    update_epochs: int = within(1, "[1, 1000]")
+    learning_rate: float = within(7e-5, f"[0, {MAX_LEARNING_RATE:g}]")  # 0 freezes the weights
     anneal_lr: bool = True  # linear decay to 0 at total_steps
-    total_steps: int = 40_000_000
-    gamma: float = 1.0
-    gae_lambda: float = 0.96
-    clip_coef: float = 0.3
-    ent_coef: float = 0.001
-    vf_coef: float = 0.5
-    max_grad_norm: float = 0.0  # 0: no clipping (the paper)
+    total_steps: int = within(40_000_000, f"[1, {MAX_TOTAL_STEPS}]")
+    gamma: float = within(1.0, "[0, 1]")
+    gae_lambda: float = within(0.96, "[0, 1]")
+    clip_coef: float = within(0.3, "[0, 10]")
+    ent_coef: float = within(0.001, "[0, 10]")
+    vf_coef: float = within(0.5, "[0, 100]")
+    max_grad_norm: float = within(0.0, "[0, 1000000]")  # 0: no clipping (the paper)
     norm_adv: bool = False
-    adam_eps: float = 1e-5
+    adam_eps: float = within(1e-5, "(0, 1]")
     bucket_minibatches: bool = True
     bf16_rollout: bool = False  # bf16 autocast for rollout inference
     bf16_update: bool = False  # bf16 autocast for the update's forward and backward (fp32 weights, Adam)
-    rollout_chunks: int = 1  # rollout forward passes per step, envs grouped by EMS count
+    rollout_chunks: int = within(1, "[1, 4096]")  # rollout forward passes per step, envs grouped by EMS count
 
     def __post_init__(self) -> None:
-        """InputError for a value of another kind than the field's default (a config file's
-        "abc" for a number, 1 for a switch) or a learning rate outside [0, MAX_LEARNING_RATE];
-        an int given for a float field is stored as a float."""
-        for f in fields(self):
-            value = getattr(self, f.name)
-            number = isinstance(value, (int, float)) and not isinstance(value, bool)
-            if isinstance(f.default, bool):
-                ok, kind = isinstance(value, bool), "true or false"
-            elif isinstance(f.default, int):
-                ok, kind = number and isinstance(value, int), "an integer"
-            else:
-                ok, kind = number and math.isfinite(value), "a finite number"
-                if ok:
-                    object.__setattr__(self, f.name, float(value))
-            if not ok:
-                raise InputError(f"[ppo] {f.name} must be {kind}, got {value!r}")
-        if not 0 <= self.learning_rate <= MAX_LEARNING_RATE:
-            raise InputError(f"[ppo] learning_rate must be in [0, {MAX_LEARNING_RATE:g}], got {self.learning_rate!r}")
+        check_fields(self, "ppo")
+        if self.rollout_chunks > self.num_envs:
+            raise InputError(f"ppo.rollout_chunks {self.rollout_chunks} is more than the {self.num_envs} envs it groups")
 
     @property
     def batch_size(self) -> int:
@@ -109,10 +96,13 @@ def native_bf16(device: torch.device) -> bool:
 
 @dataclass(frozen=True)
 class EnvConfig:
-    bin_size: tuple[int, int, int] = (10, 10, 10)
-    item_types: tuple[tuple[int, int, int], ...] | None = None  # None: RS types for the bin
-    normalization: str = "per_axis"
-    n_ems: int = N_EMS
+    bin_size: tuple[int, int, int] = within((10, 10, 10), f"[1, {MAX_BIN_SIDE}]")
+    item_types: tuple[tuple[int, int, int], ...] | None = within(None, f"[1, {MAX_BIN_SIDE}]")  # None: RS types for the bin
+    normalization: str = one_of("per_axis", NORMALIZATIONS)
+    n_ems: int = within(N_EMS, "[1, 1000]")
+
+    def __post_init__(self) -> None:
+        check_fields(self, "env")
 
 
 @dataclass(frozen=True)
@@ -120,31 +110,29 @@ class TrainConfig:
     ppo: PPOConfig = field(default_factory=PPOConfig)
     env: EnvConfig = field(default_factory=EnvConfig)
     network: NetworkConfig = field(default_factory=NetworkConfig)
-    seed: int = 0
+    seed: int = within(0, SEEDS)
+
+    def __post_init__(self) -> None:
+        check_fields(self, "")
 
     def to_dict(self) -> dict:
         return asdict(self)
 
     @classmethod
     def from_dict(cls, d: dict) -> "TrainConfig":
-        env = dict(d.get("env", {}))
-        if env.get("bin_size") is not None:
-            env["bin_size"] = tuple(env["bin_size"])
-        if env.get("item_types") is not None:
-            env["item_types"] = tuple(tuple(int(v) for v in t) for t in env["item_types"])
-        return cls(
-            ppo=PPOConfig(**_known(PPOConfig, d.get("ppo", {}))),
-            env=EnvConfig(**_known(EnvConfig, env)),
-            network=NetworkConfig(**_known(NetworkConfig, d.get("network", {}))),
-            seed=check_seed(d.get("seed", 0)),
+        return cls(  # lists (TOML, JSON) become the fields' tuples in their checks
+            ppo=PPOConfig(**_known(PPOConfig, d.get("ppo", {}), "ppo")),
+            env=EnvConfig(**_known(EnvConfig, d.get("env", {}), "env")),
+            network=NetworkConfig(**_known(NetworkConfig, d.get("network", {}), "network")),
+            seed=d.get("seed", 0),
         )
 
 
-def _known(cls, d: dict) -> dict:
-    names = {f.name for f in fields(cls)}
-    unknown = set(d) - names
+def _known(cls, d: dict, section: str) -> dict:
+    names = [f.name for f in fields(cls)]
+    unknown = sorted(set(d) - set(names))
     if unknown:
-        raise ValueError(f"unknown {cls.__name__} keys: {', '.join(sorted(unknown))}")
+        raise InputError(f"unknown config key {section}.{unknown[0]} (known: {', '.join(names)})")
     return dict(d)
 
 

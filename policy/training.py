@@ -28,10 +28,11 @@ from policy.checkpoint import (
     save_train_state,
 )
 from policy.dataset import DEFAULT_DATASET, Dataset, load_dataset
+from policy.bounds import check_fields, one_of, within
 from policy.errors import InputError
 from policy.files import atomic_write, atomic_write_text
 from policy.network import widen_into
-from policy.ppo import PPOTrainer, TrainConfig, greedy_evaluate
+from policy.ppo import MAX_LEARNING_RATE, MAX_TOTAL_STEPS, PPOTrainer, TrainConfig, greedy_evaluate
 
 STATE_FILE = "state.safetensors"
 LOG_COLUMNS = (
@@ -43,16 +44,20 @@ LOG_COLUMNS = (
 @dataclass(frozen=True)
 class RunOptions:
     out_dir: Path
-    device: str = "cpu"
-    eval_every: int = 200_000  # env steps; 0: never
-    eval_instances: int = 100
+    device: str = one_of("cpu", ("cpu", "cuda"))
+    eval_every: int = within(200_000, f"[0, {MAX_TOTAL_STEPS}]")  # env steps; 0: never
+    eval_instances: int = within(100, "[0, 1000000]")  # 0: none
     eval_dataset: Path = DEFAULT_DATASET
-    checkpoint_every: int = 100_000  # env steps
+    checkpoint_every: int = within(100_000, f"[1, {MAX_TOTAL_STEPS}]")  # env steps
     init_from: Path | None = None  # policy checkpoint whose weights start a fresh run (ignored on resume)
-    total_steps: int | None = None  # the lr horizon a resumed run moves to; None keeps the run's own
-    learning_rate: float | None = None  # the peak lr a resumed run's schedule moves to; None keeps the run's own
-    log_every: int = 6_400  # env steps per CSV row (means over the updates in between)
+    # the lr horizon and the peak lr a resumed run's schedule moves to; None keeps the run's own
+    total_steps: int | None = within(None, f"[1, {MAX_TOTAL_STEPS}]")
+    learning_rate: float | None = within(None, f"(0, {MAX_LEARNING_RATE:g}]")
+    log_every: int = within(6_400, f"[1, {MAX_TOTAL_STEPS}]")  # env steps per CSV row (means over the updates in between)
     progress: bool = True
+
+    def __post_init__(self) -> None:
+        check_fields(self, "")  # the fields are the flags of `gopt-cell train`
 
 
 def eval_dataset_for(path: Path, bin_size: tuple[int, int, int], instances: int) -> Dataset:
@@ -270,7 +275,5 @@ class TrainingRun:
 
 
 def set_threads(threads: int | None) -> None:
-    if threads is not None:
-        if threads < 1:
-            raise InputError(f"--threads must be at least 1, got {threads}")
+    if threads is not None:  # `--threads` is checked by its flag
         torch.set_num_threads(threads)

@@ -82,7 +82,7 @@ def test_a_plan_the_measured_support_would_not_carry_is_masked_and_the_policy_as
 
     ep.policy = PrefersThePlateauEdge()
     cells = (20, 20, 5)  # a 20 x 20 footprint at the origin: 55 % on the plateau, centre on its edge
-    _, plan, vetoed = ep.plan(hm, cells, box_cells=(20.0, 20.0))
+    _, plan, vetoed = ep.plan(hm, cells, box_m=(20 * 0.007, 20 * 0.007))
     first = asked[0]
     assert (first.x, first.y, first.z) == (0, 0, 17)  # the grid rule allowed it
     assert plan is not None and vetoed >= 1
@@ -103,10 +103,10 @@ def test_no_stable_fit_when_placements_fit_but_the_support_check_vetoes_each_one
     for x in range(0, L, 3):
         for y in range(0, W, 3):
             pillars[x:x + 2, y:y + 2] = 10
-    obs, plan, vetoed = ep.plan(pillars, (6, 6, 5), box_cells=(6.0, 6.0))
+    obs, plan, vetoed = ep.plan(pillars, (6, 6, 5), box_m=(6 * 0.007, 6 * 0.007))
     assert plan is None and vetoed == 160 and not obs.action_mask.any()  # every feasible action was asked for
     full = np.full((L, W), H - 2, np.int32)
-    obs, plan, vetoed = ep.plan(full, (6, 6, 5), box_cells=(6.0, 6.0))
+    obs, plan, vetoed = ep.plan(full, (6, 6, 5), box_m=(6 * 0.007, 6 * 0.007))
     assert plan is None and vetoed == 0  # too tall for what is left: no_fit
     assert "no_stable_fit" in NORMAL_ENDS
     ep.cameras.close()

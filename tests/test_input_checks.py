@@ -208,6 +208,8 @@ def test_workers_above_the_cores_are_capped_with_a_warning(capsys, monkeypatch):
     assert capsys.readouterr().err.strip() == "gopt-cell sweep: warning: --workers 9 is more than the 4 cores; using 4"
     assert capped_workers(4, local=True) == 4 and capped_workers(9, local=False) == 9  # a Ray cluster: its cores
     assert capsys.readouterr().err == ""
+    assert capped_workers(9, local=True, forced=True) == 9  # --oversubscribe: as given, still said
+    assert "--oversubscribe" in capsys.readouterr().err
 
 
 def test_sweep_runs_with_at_most_the_cores(tmp_path, capsys, monkeypatch):
@@ -255,3 +257,242 @@ def test_video_settings_default_when_no_flag_is_given():
     assert video_settings(parse(["video", "--out", "x.mp4"])) == VideoSettings()
     given = video_settings(parse(["video", "--out", "x.mp4", "--fps", "12", "--size", "320", "240"]))
     assert given == VideoSettings(fps=12, width=320, height=240)
+
+
+# ----------------------------------------------------------------------------- 8. declared bounds
+
+
+def _config(tmp_path, text: str | bytes):
+    path = tmp_path / "cell.toml"
+    path.write_bytes(text if isinstance(text, bytes) else text.encode())
+    return str(path)
+
+
+@pytest.mark.parametrize("toml, key, value, allowed", [
+    ("[physics]\niterations = -1\n", "physics.iterations", "-1", "an integer in [1, 1000]"),
+    ("[physics]\niterations = 0\n", "physics.iterations", "0", "an integer in [1, 1000]"),
+    ("[physics]\nsleep_tolerance = -1\n", "physics.sleep_tolerance", "-1", "a finite number in (0, 1]"),
+    ("[perception.measure]\nmin_face_px = -200\n", "perception.measure.min_face_px", "-200", "an integer in [1, 1000000]"),
+    ("[episode]\nsupport_erosion_cells = 1000\n", "episode.support_erosion_cells", "1000", "an integer in [0, 10]"),
+    ("[episode]\nseed = -1\n", "episode.seed", "-1", "a non-negative integer in [0, 4294967295]"),
+    ("[bins.source]\nwall_thickness = 1\n", "bins.source.wall_thickness", "1", "a finite number in [0.002, 0.05]"),
+    ("[cameras.station]\nfovy_deg = nan\n", "cameras.station.fovy_deg", "nan", "a finite number in [1, 150]"),
+    ("[physics]\ncondim = 1\n", "physics.condim", "1", "one of 3, 4, 6"),
+    ("[physics]\ncontact_solref = [-0.02, 1]\n", "physics.contact_solref", "(-0.02, 1.0)",
+     "a list of 2 entries, each a finite number in (0, 10]"),
+])
+@pytest.mark.parametrize("command", ["run", "sweep", "video", "bench episode"])
+def test_a_config_value_outside_its_declared_bounds_is_one_line_naming_key_value_and_range(
+    tmp_path, capsys, toml, key, value, allowed, command
+):
+    out = tmp_path / "out"
+    argv = {"run": ["run", "--out", str(out)], "video": ["video", "--out", str(out / "v.mp4")],
+            "sweep": ["sweep", "--out", str(out), "--buffers", "0", "--episodes", "1"],
+            "bench episode": ["bench", "episode"]}[command]
+    line = cli_rejection([*argv, "--policy", "bestfit", "--config", _config(tmp_path, toml)], capsys, (command, toml))
+    assert f"{key} must be {allowed}, got {value}" in line, line
+    assert not out.exists()
+
+
+def test_a_seed_is_checked_alike_as_a_flag_and_in_a_config_file(tmp_path, capsys):
+    flag = cli_rejection(["run", "--out", str(tmp_path / "r"), "--seed", "-1"], capsys)
+    file = cli_rejection(["run", "--out", str(tmp_path / "r"), "--config", _config(tmp_path, "[episode]\nseed = -1\n")],
+                         capsys)
+    assert "seed must be a non-negative integer in [0, 4294967295], got -1" in flag
+    assert "seed must be a non-negative integer in [0, 4294967295], got -1" in file
+    huge = cli_rejection(["train", "--out", str(tmp_path / "t"), "--seed", str(2**64)], capsys)  # torch: < 2**64
+    assert "--seed" in huge and str(2**64) in huge
+    assert list(tmp_path.iterdir()) == [tmp_path / "cell.toml"]
+
+
+@pytest.mark.parametrize("flags, names", [
+    (["--num-envs", "0"], ["ppo.num_envs", "[1, 4096]", "got 0"]),
+    (["--total-steps", "0"], ["ppo.total_steps", "got 0"]),
+    (["--clip-coef", "nan"], ["ppo.clip_coef", "nan"]),
+    (["--eval-instances", "-1"], ["--eval-instances", "[0, 1000000]", "got -1"]),
+    (["--checkpoint-every", "0"], ["--checkpoint-every", "got 0"]),
+    (["--threads", "0"], ["--threads", "[1, 1024]"]),
+])
+def test_training_flags_outside_their_bounds_are_one_line(tmp_path, capsys, no_training, flags, names):
+    line = cli_rejection(["train", "--out", str(tmp_path / "r"), "--no-progress", *flags], capsys, flags)
+    assert all(name in line for name in names), line
+    assert not (tmp_path / "r").exists()
+
+
+@pytest.mark.parametrize("toml, names", [
+    ("[env]\nbin_size = [0, 10, 10]\n", ["env.bin_size", "each an integer in [1, 1000]"]),
+    ("[env]\nbin_size = 5\n", ["env.bin_size", "a list of 3 entries"]),
+    ('[env]\nnormalization = "x"\n', ["env.normalization", "one of 'per_axis', 'max_dim'"]),
+    ("[network]\nembed_dim = 100000\n", ["network.embed_dim", "[1, 1024]"]),
+    ("[ppo]\nrollout_chunks = 9\nnum_envs = 8\n", ["ppo.rollout_chunks 9", "8 envs"]),
+    ("seed = 99999999999999999999\n", ["seed must be a non-negative integer"]),
+])
+def test_training_config_values_outside_their_bounds_are_one_line(tmp_path, capsys, no_training, toml, names):
+    line = cli_rejection(["train", "--config", _config(tmp_path, toml), "--out", str(tmp_path / "r"), "--no-progress"],
+                         capsys, toml)
+    assert all(name in line for name in names), line
+    assert not (tmp_path / "r").exists()
+
+
+def test_a_pile_past_the_box_cap_is_refused_when_the_config_loads(tmp_path, capsys):
+    from cell.config import MAX_PILE_BOXES, CellConfig
+
+    toml = '[suction]\ncup_diameter = 0.03\n[pile]\ncatalog = "rs_grid"\nmin_boxes = 1\nfill_ratio = FILL\n'
+    assert CellConfig.from_toml(_config(tmp_path, toml.replace("FILL", "1.0")))  # ~147 boxes: fine
+    line = cli_rejection(["run", "--out", str(tmp_path / "r"), "--config", _config(tmp_path, toml.replace("FILL", "2"))],
+                         capsys)
+    assert "pile.fill_ratio 2 takes about 293 boxes of catalog rs_grid" in line and f"the {MAX_PILE_BOXES}" in line
+
+
+@pytest.mark.parametrize("command", [
+    ["run", "--out", "{tmp}/r"], ["sweep", "--out", "{tmp}/r", "--buffers", "0", "--episodes", "1"],
+    ["video", "--out", "{tmp}/r/v.mp4"], ["train", "--out", "{tmp}/r"], ["scene", "--out", "{tmp}/r"],
+])
+def test_a_config_that_is_not_utf8_is_one_line(tmp_path, capsys, command):
+    config = _config(tmp_path, b"[episode]\nnoise = \"\xe9\xff\"\n")
+    argv = [a.format(tmp=tmp_path) for a in command]
+    line = cli_rejection([*argv, "--config", config], capsys, command)
+    assert line.endswith(f"config {config} is not UTF-8 text")
+    assert not (tmp_path / "r").exists()
+
+
+def test_the_bounds_checker_names_the_key_and_stores_canonical_values():
+    from dataclasses import dataclass
+
+    from policy.bounds import FieldError, check_fields, one_of, within
+
+    @dataclass(frozen=True)
+    class Section:
+        count: int = within(3, "[1, 10]")
+        share: float = within(0.5, "(0, 1]")
+        size: tuple[float, float] = within((1.0, 2.0), "(0, 3]")
+        mode: str = one_of("a", ("a", "b"))
+        flag: bool = True
+
+        def __post_init__(self):
+            check_fields(self, "sec")
+
+    made = Section(share=1, size=[1, 3])
+    assert made.share == 1.0 and isinstance(made.share, float) and made.size == (1.0, 3.0)
+    for kwargs, message in [
+        ({"count": 0}, "sec.count must be an integer in [1, 10], got 0"),
+        ({"count": 2.0}, "sec.count must be an integer in [1, 10], got 2.0"),
+        ({"count": True}, "sec.count must be an integer in [1, 10], got True"),
+        ({"share": math.inf}, "sec.share must be a finite number in (0, 1], got inf"),
+        ({"size": (1.0,)}, "sec.size must be a list of 2 entries, each a finite number in (0, 3], got (1.0,)"),
+        ({"mode": "c"}, "sec.mode must be one of 'a', 'b', got 'c'"),
+        ({"flag": 1}, "sec.flag must be true or false, got 1"),
+    ]:
+        with pytest.raises(FieldError) as exc:
+            Section(**kwargs)
+        assert str(exc.value) == message and exc.value.at("cell.sec").args[0] == "cell." + message
+
+
+NOT_YET_BOUNDED = {"episode.buffer_cm", "episode.max_items"}  # hand-checked in EpisodeConfig, messages pinned
+
+
+def test_every_numeric_config_field_declares_its_range():
+    """The cell's, the training's and the run's: each int or float field (or tuple of them) carries
+    `within` or `one_of`, so nothing numeric is taken unchecked from a file or a flag."""
+    import dataclasses
+    import typing
+
+    from cell.config import CellConfig
+    from policy.ppo import TrainConfig
+    from policy.training import RunOptions
+
+    def numeric(hint) -> bool:
+        args = [a for a in typing.get_args(hint) if a is not type(None) and a is not Ellipsis]
+        return hint in (int, float) or any(numeric(a) for a in args)
+
+    def unbounded(obj, prefix: str) -> list[str]:
+        hints, found = typing.get_type_hints(type(obj)), []
+        for f in dataclasses.fields(obj):
+            value = getattr(obj, f.name)
+            if dataclasses.is_dataclass(value):
+                found += unbounded(value, f"{prefix}{f.name}.")
+            elif numeric(hints[f.name]) and not ({"bound", "choices"} & set(f.metadata)):
+                found.append(prefix + f.name)
+        return found
+
+    missing = unbounded(CellConfig(), "") + unbounded(TrainConfig(), "") + unbounded(RunOptions(out_dir="x"), "run.")
+    assert [k for k in missing if k not in NOT_YET_BOUNDED] == []
+
+
+# ----------------------------------------------------------------------------- 9. partial files
+
+
+def _dead_pid() -> int:
+    import subprocess
+    import sys
+
+    child = subprocess.Popen([sys.executable, "-c", ""])
+    child.wait()
+    return child.pid
+
+
+def test_a_new_video_removes_the_partial_files_of_killed_runs_and_says_so(tmp_path, capsys):
+    stale = tmp_path / f".episode_seed0.{_dead_pid()}-0123abcd.partial.mp4"
+    live = tmp_path / f".episode_seed1.{os.getpid()}-0123abcd.partial.mp4"  # a run still writing it
+    other = tmp_path / ".notes.partial.txt"
+    for path in (stale, live, other):
+        path.write_bytes(b"half a video")
+    from cell.video import VideoWriter
+
+    VideoWriter(tmp_path / "episode_seed2.mp4", VideoSettings()).close(ok=False)
+    assert not stale.exists() and live.exists() and other.exists()
+    assert capsys.readouterr().err.strip() == f"gopt-cell: removed {stale}, the partial video of a run that was killed"
+
+
+@pytest.mark.parametrize("exists", [False, True])
+def test_a_failed_video_leaves_no_folder_it_made(tmp_path, capsys, monkeypatch, exists):
+    import cell.episode
+
+    def fail(*args, **kwargs):
+        raise InputError("stop")
+
+    monkeypatch.setattr(cell.episode, "run_episode", fail)
+    if exists:
+        (tmp_path / "new").mkdir()
+    line = cli_rejection(["video", "--out", str(tmp_path / "new" / "deeper" / "v.mp4"), "--policy", "bestfit"], capsys)
+    assert line.endswith("stop")
+    assert [p.name for p in tmp_path.iterdir()] == (["new"] if exists else [])
+    assert not (tmp_path / "new" / "deeper").exists()
+
+
+# ----------------------------------------------------------------------------- 10. physics health
+
+
+def test_physics_warnings_count_mujocos_warnings_by_kind_and_name_an_instability():
+    from types import SimpleNamespace
+
+    import mujoco
+
+    from cell.sim import Cell, instability
+
+    model = mujoco.MjModel.from_xml_string('<mujoco><worldbody><body><freejoint/><geom size=".1"/></body></worldbody></mujoco>')
+    cell = SimpleNamespace(data=mujoco.MjData(model))
+    assert Cell.physics_warnings(cell) == {}
+    cell.data.qvel[0] = math.nan  # MuJoCo warns and resets the simulation
+    mujoco.mj_step(model, cell.data)
+    warnings = Cell.physics_warnings(cell)
+    assert warnings == {"badqvel": 1}
+    assert instability(warnings) == "physics went unstable (badqvel x1): MuJoCo reset the simulation"
+    assert instability({"contactfull": 4}) == ""
+
+
+def test_sweep_rows_total_the_physics_warnings_and_old_records_count_none():
+    from cell.records import EpisodeRecord
+    from cell.sweep_report import markdown_table, sweep_rows
+
+    def record(seed, **extra):
+        return EpisodeRecord(episode=seed, seed=seed, policy="bestfit", buffer_cm=0.7, noise="none", success=True,
+                             **extra).to_dict()
+
+    old = record(0)
+    del old["physics_warnings"]  # written before the field
+    rows = sweep_rows([old, record(1, physics_warnings={"contactfull": 2, "badqacc": 1}), record(2)])
+    assert len(rows) == 1 and rows[0]["physics_warnings"] == 3
+    header, _, line = markdown_table(rows, [old]).splitlines()
+    assert header.endswith("| physics warnings |") and line.endswith("| 3 |")
+    assert record(3)["physics_warnings"] == {}

@@ -112,7 +112,7 @@ def test_sweep_rows_csv_and_plot(tmp_path):
     write_csv(rows, tmp_path / "sweep.csv")
     write_plot(rows, tmp_path / "sweep.png")
     lines = (tmp_path / "sweep.csv").read_text().splitlines()
-    assert len(lines) == 5 and lines[0].startswith("policy,buffer_cm,noise,episodes,")
+    assert len(lines) == 5 and lines[0].startswith("policy,buffer,buffer_cm,buffer_mode,per_side_cm,noise,episodes,")
     assert (tmp_path / "sweep.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["sweep.csv", "sweep.png"]
 
@@ -158,10 +158,28 @@ def test_markdown_table_counts_each_end_once_per_episode():
         _record(0, noise="nominal", buffer=0.0, uti=0.6, placement=(1.0, 4.04)),
     ]
     lines = markdown_table(sweep_rows(records), records).splitlines()
-    assert len(lines) == 4 and lines[0].startswith("| policy | noise | buffer cm | successes")
-    assert lines[2] == "| bestfit | nominal | 0 | 1/1 | 60.0% (60.0-60.0) | 60.0% | 10.0 | 0 | 0 | 2.52 / 4.0 | 0 |"
+    assert len(lines) == 4 and lines[0].startswith("| policy | noise | buffer (cm) | successes")
+    assert lines[2] == "| bestfit | nominal | 0 | 1/1 | 60.0% (60.0-60.0) | 60.0% | 10.0 | 0 | 0 | 2.52 / 4.0 | 0 | 0 |"
     assert lines[3] == ("| bestfit | high | 0 | 1/5 | 50.0% (50.0-50.0) | 58.0% | 10.0 | 3 (wall collision x2, toppled) "
-                        "| unpickable | 2.00 / 3.0 | 0 |")
+                        "| unpickable | 2.00 / 3.0 | 0 | 0 |")
+
+
+def test_an_adaptive_row_is_its_own_after_the_fixed_ones_with_its_mean_clearance(tmp_path):
+    """`adaptive` records (buffer_cm 0) do not join the fixed 0 cm row; the row says how much the
+    clearance added per side on average (a fixed per_side row: its buffer)."""
+    def packed(record, grown_mm):
+        record["items"] = [{"measured_mm": [100.0, 60.0, 50.0], "planned_mm": [100.0 + 2 * g, 60.0 + 2 * g]}
+                           for g in grown_mm]
+        return record
+
+    fixed = [packed(_record(s, buffer=0.7), [7.0]) for s in range(2)]
+    zero = [packed(_record(s, buffer=0.0), [0.0]) for s in range(2)]
+    adaptive = [packed(dict(_record(s, buffer=0.0, uti=0.65), buffer_mode="adaptive"), [1.0, 2.0]) for s in range(2)]
+    rows = sweep_rows(adaptive + fixed + zero)
+    assert [(r["buffer"], r["episodes"]) for r in rows] == [("0", 2), ("0.7", 2), ("adaptive", 2)]
+    assert [r["per_side_cm"] for r in rows] == pytest.approx([0.0, 0.7, 0.15])
+    write_plot(rows, tmp_path / "sweep.png")
+    assert "| bestfit | none | adaptive | 2/2 |" in markdown_table(rows, adaptive + fixed + zero)
 
 
 def test_intervals_do_not_depend_on_the_order_records_arrive_in():

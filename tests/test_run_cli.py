@@ -34,7 +34,7 @@ def _untouched(out):
     (["--policy", "gopt", "--checkpoint", "missing.safetensors"], "checkpoint"),
     (["--episodes", "0"], "episodes"),
     (["--max-items", "-3"], "max items"),
-    (["--buffer-cm", "abc"], "invalid float"),
+    (["--buffer-cm", "abc"], "a number of cm or adaptive"),
 ])
 def test_run_rejects_bad_input_and_keeps_earlier_results(out, capsys, extra, message):
     line = cli_rejection(["run", "--out", str(out), "--policy", "bestfit", *extra], capsys)

@@ -1,8 +1,8 @@
-"""The cell's support check against hand-worked cases (cell.support)."""
+"""The cell's support check against hand-worked cases (cell.planning.support)."""
 
 import numpy as np
 
-from cell.support import stands, support_map
+from cell.planning.support import stands, support_map
 from policy.observation import Placement
 from policy.packing import feasible_height
 

@@ -6,7 +6,7 @@ import argparse
 import importlib
 
 from cell.cli import finite_float, int_at_most, seed_arg
-from cell.commands.episode_args import add_cell_arguments
+from cell.commands.episode_args import add_cell_arguments, buffer_arg
 from policy.dataset import MAX_BIN_SCALE
 from policy.errors import InputError
 
@@ -27,7 +27,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("subject", help=f"one of {', '.join(SUBJECTS)}")
     parser.add_argument("--bin-scale", type=int_at_most(MAX_BIN_SCALE), default=1,
                         help=f"Bin-10 S: a (10 S)^3 bin with RS items x S (S at most {MAX_BIN_SCALE})")
-    parser.add_argument("--num-envs", type=int, default=64, help="parallel environments")
+    parser.add_argument("--num-envs", type=int_at_most(4096), default=64, help="parallel environments, at most 4096")
     parser.add_argument("--seconds", type=finite_float(0, 86_400), default=3.0,
                         help="measured duration, more than 0 and at most a day (default 3)")
     parser.add_argument("--preset", help="train: training preset (default paper)")
@@ -40,7 +40,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_cell_arguments(episode)
     episode.add_argument("--policy", help="packing policy (default: the config's, gopt)")
     episode.add_argument("--noise", help="sensing noise profile (default: the config's, nominal)")
-    episode.add_argument("--buffer-cm", type=float, metavar="B", help="buffer around each box, cm (default: the config's)")
+    episode.add_argument("--buffer-cm", type=buffer_arg, metavar="B|adaptive",
+                         help="buffer around each box, cm, or adaptive (default: the config's)")
     episode.add_argument("--seed", type=seed_arg, help="seed of the first episode (default 0)")
     episode.add_argument("--max-items", type=int, metavar="K", help="stop after K items (default: no cap)")
     parser.add_argument("--json", action="store_true", help="print the result as one JSON line")

@@ -14,7 +14,7 @@ from typing import Any
 
 from cell.cli import seed_arg
 from cell.config import CellConfig, preset_names
-from cell.episode_config import BUFFER_MODES, EpisodeConfig
+from cell.episode_config import ADAPTIVE, FIXED_BUFFER_MODES, EpisodeConfig, with_buffer
 from cell.scene.catalog import catalog_names
 from cell.records import check_out_dir
 from cell.video import VideoSettings
@@ -28,9 +28,19 @@ def add_cell_arguments(parser: argparse.ArgumentParser | argparse._ArgumentGroup
     parser.add_argument("--config", metavar="FILE.toml", help="cell configuration over the preset (every parameter)")
     parser.add_argument("--catalog", metavar="NAME|FILE.csv",
                         help=f"box catalog of the pile: {', '.join(catalog_names())} or a CSV file (default: the config's)")
-    parser.add_argument("--buffer-mode", choices=BUFFER_MODES,
+    parser.add_argument("--buffer-mode", choices=FIXED_BUFFER_MODES,
                         help="per_side: the buffer on every side of a box; gap: neighbours stand the buffer apart "
                              "(default: the config's, per_side)")
+
+
+def buffer_arg(text: str) -> float | str:
+    """`--buffer-cm`: a number of cm, or `adaptive` (the range is checked by EpisodeConfig)."""
+    if text.strip() == ADAPTIVE:
+        return ADAPTIVE
+    try:
+        return float(text) + 0.0  # + 0.0: -0 is 0
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number of cm or {ADAPTIVE}, got {text!r}") from None
 
 
 def add_episode_arguments(parser: argparse.ArgumentParser, grid: bool = False) -> None:
@@ -41,7 +51,9 @@ def add_episode_arguments(parser: argparse.ArgumentParser, grid: bool = False) -
     parser.add_argument("--checkpoint", metavar="FILE", help="policy weights (default: the shipped ones)")
     parser.add_argument("--max-items", type=int, metavar="K", help="stop after K items (default: no cap)")
     if not grid:
-        parser.add_argument("--buffer-cm", type=float, metavar="B", help="buffer around each box, cm (default 0.7)")
+        parser.add_argument("--buffer-cm", type=buffer_arg, metavar="B|adaptive",
+                            help="buffer around each box, cm, or adaptive: per side from the cell's error estimate "
+                                 "(default 0.7)")
         parser.add_argument("--noise", help="sensing noise profile: none, nominal (default) or high")
     parser.add_argument("--json", action="store_true", help="print the result as one JSON line at the end")
 
@@ -87,9 +99,17 @@ def load_cell_config(args: argparse.Namespace) -> CellConfig:
 def episode_config(args: argparse.Namespace, cell_config: CellConfig) -> EpisodeConfig:
     """The base episode config: config file values overridden by the flags given."""
     base = cell_config.episode
-    names = ("seed", "policy", "checkpoint", "max_items", "buffer_cm", "buffer_mode", "noise")
+    names = ("seed", "policy", "checkpoint", "max_items", "noise")
     flags: dict[str, Any] = {name: getattr(args, name, None) for name in names}
-    return dataclasses.replace(base, **{k: v for k, v in flags.items() if v is not None})
+    cfg = dataclasses.replace(base, **{k: v for k, v in flags.items() if v is not None})
+    buffer, mode = getattr(args, "buffer_cm", None), getattr(args, "buffer_mode", None)
+    if buffer is not None:
+        return with_buffer(cfg, buffer, mode)
+    if mode is not None:
+        if cfg.buffer_mode == ADAPTIVE:
+            raise InputError(f"the config's buffer is adaptive; --buffer-mode {mode} needs --buffer-cm too")
+        return dataclasses.replace(cfg, buffer_mode=mode)
+    return cfg
 
 
 def positive_episodes(n: int) -> int:

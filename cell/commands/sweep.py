@@ -11,6 +11,7 @@ from pathlib import Path
 
 from cell.cli import print_json
 from cell.commands.episode_args import add_episode_arguments, episode_config, load_cell_config, positive_episodes
+from cell.episode_config import ADAPTIVE
 from cell.records import check_out_dir
 from cell.sweep import BACKENDS, grid_jobs, run_jobs
 from cell.sweep_report import sweep_rows, write_csv, write_markdown, write_plot
@@ -20,30 +21,32 @@ HELP = "sweep buffer sizes and noise profiles over many seeded episodes (local p
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--buffers", required=True, metavar="B1,B2,...", help="buffers in cm, e.g. 0,0.35,0.7,1.4")
+    parser.add_argument("--buffers", required=True, metavar="B1,B2,...", help="buffers in cm, or adaptive, e.g. 0,0.35,0.7,adaptive")
     parser.add_argument("--noise", default="nominal", metavar="N1,N2,...", help="noise profiles (default nominal)")
     parser.add_argument("--policies", metavar="P1,P2,...",
                         help="packing policies, each on the same seeds (default: the config's, gopt)")
     parser.add_argument("--episodes", type=int, required=True, help="seeded episodes per buffer x noise")
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="parallel episodes (default: cores)")
+    parser.add_argument("--oversubscribe", action="store_true",
+                        help="run --workers as given even above this machine's cores (default: capped, with a warning)")
     parser.add_argument("--backend", choices=BACKENDS, default="local", help="local process pool or Ray")
     parser.add_argument("--ray-address", metavar="HOST:PORT", help="join this Ray cluster (default: start a local one)")
     parser.add_argument("--out", required=True, help="output folder; a rerun skips finished episodes")
     add_episode_arguments(parser, grid=True)
 
 
-def parse_buffers(text: str) -> list[float]:
+def parse_buffers(text: str) -> list[float | str]:
     parts = [p.strip() for p in text.split(",") if p.strip()]
     if not parts:
-        raise InputError("--buffers needs at least one value, e.g. 0,0.35,0.7")
+        raise InputError("--buffers needs at least one value, e.g. 0,0.35,0.7,adaptive")
     try:
-        values = [float(p) + 0.0 for p in parts]  # + 0.0: -0 is 0 (IEEE -0.0 + 0.0 == +0.0), shown as 0
+        # + 0.0: -0 is 0 (IEEE -0.0 + 0.0 == +0.0), shown as 0
+        values = [p if p == ADAPTIVE else float(p) + 0.0 for p in parts]
     except ValueError:
-        raise InputError(f"--buffers must be numbers in cm separated by commas, got {text!r}") from None
+        raise InputError(f"--buffers must be numbers in cm or {ADAPTIVE}, separated by commas, got {text!r}") from None
     if len(set(values)) != len(values):
         raise InputError(f"--buffers lists a value twice: {text!r}")
-    bad = [v for v in values if not math.isfinite(v)]
-    if bad:
+    if any(isinstance(v, float) and not math.isfinite(v) for v in values):
         raise InputError(f"--buffers must be finite numbers, got {text!r}")
     return values
 
@@ -55,10 +58,15 @@ def parse_names(text: str, flag: str) -> list[str]:
     return names
 
 
-def capped_workers(workers: int, local: bool) -> int:
+def capped_workers(workers: int, local: bool, forced: bool = False) -> int:
     """`--workers`, at most this machine's cores when the episodes run on it (a local pool or
-    a local Ray), with a one-line warning: more processes than cores only contend."""
+    a local Ray), with a one-line warning: more processes than cores only contend (`forced`:
+    as given, still warned about)."""
     cores = os.cpu_count() or 1
+    if local and workers > cores and forced:
+        print(f"gopt-cell sweep: warning: --workers {workers} is more than the {cores} cores (--oversubscribe)",
+              file=sys.stderr)
+        return workers
     if local and workers > cores:
         print(f"gopt-cell sweep: warning: --workers {workers} is more than the {cores} cores; using {cores}",
               file=sys.stderr)
@@ -83,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
         for noise in noises:
             check_episode_inputs(dataclasses.replace(base, noise=noise, policy=policy))
     out = check_out_dir(args.out)
-    workers = capped_workers(args.workers, local=args.ray_address is None)  # warns after the checks above
+    workers = capped_workers(args.workers, local=args.ray_address is None, forced=args.oversubscribe)  # after the checks
     records = run_jobs(jobs, cell_config, out, run_episode, workers=workers, backend=args.backend,
                        address=args.ray_address)
     rows = sweep_rows(records)
@@ -93,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
     text = sys.stderr if args.json else sys.stdout
     for row in rows:
         uti = row["utilization_success_mean"]
-        print(f"{row['policy']:8s} noise {row['noise']:8s} buffer {row['buffer_cm']:5.2f} cm: {row['episodes']} episodes, "
+        print(f"{row['policy']:8s} noise {row['noise']:8s} buffer {row['buffer']:>8s}: {row['episodes']} episodes, "
               f"success {100 * row['success_rate']:5.1f}%, utilization of successful "
               f"{'-' if math.isnan(uti) else f'{100 * uti:.1f}%'}", file=text)
     print(f"wrote {out}/episodes.jsonl, sweep.csv, sweep.png, sweep.md", file=text)

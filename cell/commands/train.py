@@ -12,12 +12,12 @@ from __future__ import annotations
 
 import argparse
 import sys
-import tomllib
 from dataclasses import replace
 from pathlib import Path
 
 from cell.cli import finite_float, int_at_most, seed_arg
 from cell.records import check_out_dir
+from policy.bounds import FieldError, arg_type, read_toml
 from policy.dataset import MAX_BIN_SIDE
 from policy.errors import InputError
 
@@ -45,7 +45,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"),
                         help="auto (default): CUDA when there is one, else the CPU; a run resumes on either")
     parser.add_argument("--seed", type=seed_arg)
-    parser.add_argument("--threads", type=int, help="torch CPU threads (e.g. 1 to leave a core free)")
+    parser.add_argument("--threads", type=arg_type(int, "[1, 1024]"), help="torch CPU threads (e.g. 1 to leave a core free)")
     parser.add_argument("--eval-every", type=int, default=200_000, help="env steps between evaluations (0: none)")
     parser.add_argument("--eval-instances", type=int, default=100, help="first N sequences of the test file")
     parser.add_argument("--eval-dataset", type=Path, help="test file (default policy/data/rs10_test.npz)")
@@ -67,14 +67,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON line")
 
 
-def read_toml(path: Path) -> dict:
-    try:
-        with path.open("rb") as f:
-            data = tomllib.load(f)
-    except FileNotFoundError:
-        raise InputError(f"config file not found: {path}") from None
-    except (OSError, tomllib.TOMLDecodeError) as exc:
-        raise InputError(f"cannot read config {path}: {exc}") from None
+def read_config(path: Path) -> dict:
+    """The training config file's tables; InputError for a section or key it may not hold."""
+    data = read_toml(path)
     allowed = f"{', '.join(f'[{name}]' for name in CONFIG_SECTIONS)} and the key seed"
     for key, value in data.items():
         if key in CONFIG_SECTIONS and not isinstance(value, dict):
@@ -93,7 +88,7 @@ def build_config(args: argparse.Namespace):
         raise InputError(f"unknown preset '{preset}'; choose from {', '.join(PRESETS)}")
     layers = [PRESETS[preset]]
     if args.config is not None:
-        layers.append(read_toml(args.config))
+        layers.append(read_config(args.config))
     merged: dict = {"ppo": {}, "env": {}, "network": {}}
     for layer in layers:
         for key, value in layer.items():
@@ -119,13 +114,9 @@ def build_config(args: argparse.Namespace):
     if args.seed is not None:
         merged["seed"] = args.seed
     try:
-        config = TrainConfig.from_dict(merged)
-    except (TypeError, ValueError) as exc:
+        return TrainConfig.from_dict(merged)  # every value checked by its field's declared bounds
+    except ValueError as exc:  # InputError too
         raise InputError(f"invalid training config: {exc}") from None
-    p = config.ppo
-    if min(p.num_envs, p.num_steps, p.minibatch_size, p.update_epochs, p.total_steps) <= 0:
-        raise InputError("num_envs, num_steps, minibatch_size, update_epochs and total_steps must be positive")
-    return config
 
 
 def config_flags_given(args: argparse.Namespace) -> list[str]:
@@ -142,17 +133,20 @@ def run_options(args: argparse.Namespace):
     from policy.ppo import resolve_device
     from policy.training import RunOptions
 
-    options = RunOptions(
-        out_dir=args.out,
-        device=resolve_device(args.device).type,
-        eval_every=args.eval_every,
-        eval_instances=args.eval_instances,
-        checkpoint_every=max(1, args.checkpoint_every),
-        progress=not args.no_progress,
-        init_from=args.init_from,
-        total_steps=args.total_steps,
-        learning_rate=args.learning_rate,
-    )
+    try:
+        options = RunOptions(
+            out_dir=args.out,
+            device=resolve_device(args.device).type,
+            eval_every=args.eval_every,
+            eval_instances=args.eval_instances,
+            checkpoint_every=args.checkpoint_every,
+            progress=not args.no_progress,
+            init_from=args.init_from,
+            total_steps=args.total_steps,
+            learning_rate=args.learning_rate,
+        )
+    except FieldError as exc:  # each field is the flag of its name
+        raise InputError(f"--{exc.name.replace('_', '-')} {exc.problem}") from None
     return options if args.eval_dataset is None else replace(options, eval_dataset=args.eval_dataset)
 
 

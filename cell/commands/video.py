@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 
 from cell.cli import print_json
@@ -28,8 +29,15 @@ def run(args: argparse.Namespace) -> int:
     cell_config = load_cell_config(args)
     cfg = episode_config(args, cell_config)
     check_episode_inputs(cfg)
+    created = [p for p in (out.parent, *out.parent.parents) if not p.exists()]  # deepest first
     make_out_dir(out.parent)
-    record = run_episode(cell_config, cfg, video=VideoOutput(out, settings), progress=True)
+    try:
+        record = run_episode(cell_config, cfg, video=VideoOutput(out, settings), progress=True)
+    except BaseException:  # a failed or interrupted video leaves no empty folder behind
+        for folder in created:
+            with contextlib.suppress(OSError):  # not empty: something else was put there
+                folder.rmdir()
+        raise
     result = {
         "out": str(out), "seed": cfg.seed, "items_packed": record.items_packed,
         "utilization": record.utilization, "success": record.success, "sim_s": record.sim_s,

@@ -98,10 +98,23 @@ class Catalog:
         sku = self.skus[int(rng.choice(len(self.skus), p=_probabilities(self.skus)))]
         return sku.size, sku.mass
 
+    @property
+    def mean_volume(self) -> float:
+        """m^3, what `draw_size` gives on average: a pile of volume V takes about V / this boxes."""
+        if self.skus:
+            return float(np.dot(_probabilities(self.skus), [np.prod(s.size) for s in self.skus]))
+        lo, hi = _retail_steps(self.edge_range)
+        return ((lo + hi) / 2 * EDGE_STEP) ** 3  # three independent edges, each uniform over the steps
+
+
+def _retail_steps(edge_range: tuple[float, float]) -> tuple[int, int]:
+    """The retail rule's shortest and longest edge in EDGE_STEP units."""
+    return int(np.ceil(edge_range[0] / EDGE_STEP - 1e-9)), int(np.floor(edge_range[1] / EDGE_STEP + 1e-9))
+
 
 def _retail_edge(rng: np.random.Generator, edge_range: tuple[float, float]) -> float:
-    lo, hi = np.ceil(edge_range[0] / EDGE_STEP - 1e-9), np.floor(edge_range[1] / EDGE_STEP + 1e-9)
-    return float(rng.integers(int(lo), int(hi) + 1) * EDGE_STEP)
+    lo, hi = _retail_steps(edge_range)
+    return float(rng.integers(lo, hi + 1) * EDGE_STEP)
 
 
 @lru_cache(maxsize=64)

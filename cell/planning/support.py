@@ -28,16 +28,17 @@ def support_map(heightmap: np.ndarray, erosion_cells: int) -> np.ndarray:
 
 
 def stands(support: np.ndarray, p: Placement, margin_cells: float, tolerance_cells: int = 0,
-           box_cells: tuple[float, float] | None = None) -> bool:
+           box_cells: tuple[float, float] | None = None, centre: tuple[float, float] | None = None) -> bool:
     """Whether the footprint centre lies `margin_cells` inside the hull of the cells under
     the box that reach within `tolerance_cells` of the resting height `p.z` in `support` (a
     noisy heightmap reads flat surfaces a cell high in patches); the floor always carries.
-    `box_cells`: the box's own footprint (l, w) in cells, centred in the planned one (which
-    the buffer widens): cells in the buffer ring do not carry it; default the whole plan."""
+    `box_cells`: the box's own footprint (l, w) in cells inside the planned one (which the
+    buffer widens), at `centre` (grid cells; default the plan's centre): cells in the buffer
+    ring do not carry it; default the whole plan."""
     if p.z == 0:
         return True
     l, w = box_cells or (p.l, p.w)
-    centre = (p.x + p.l / 2.0, p.y + p.w / 2.0)
+    centre = centre or (p.x + p.l / 2.0, p.y + p.w / 2.0)
     cx = p.x + np.arange(p.l) + 0.5  # cell centres along each axis
     cy = p.y + np.arange(p.w) + 0.5
     under = (np.abs(cx - centre[0]) <= l / 2.0)[:, None] & (np.abs(cy - centre[1]) <= w / 2.0)[None, :]
