@@ -8,7 +8,7 @@ import json
 import sys
 from typing import Any, Sequence
 
-from policy.bounds import arg_type, check_seed
+from policy.bounds import SEEDS, arg_type
 from policy.errors import InputError
 
 SUBCOMMANDS = ("eval", "train", "bench", "run", "sweep", "video", "scene", "dataset")
@@ -41,16 +41,8 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def seed_arg(text: str) -> int:
-    """argparse type for seeds: numpy and torch take only non-negative integers."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"invalid int value: {text!r}") from None
-    try:
-        return check_seed(value)
-    except InputError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
+# argparse type for seeds: numpy and torch take only non-negative integers
+seed_arg = arg_type(int, SEEDS, "a seed")
 
 
 def int_at_most(hi: int, lo: int = 1):

@@ -112,8 +112,6 @@ class Episode:
             # (torch's default pool of every core ran a batch-of-one forward 100x slower here)
             sys.modules["torch"].set_num_threads(1)
         self.noise = SensorNoise(noise_profile(cfg.noise), np.random.default_rng((cfg.seed, NOISE_STREAM)))
-        # what the cameras' calibration reported (its residuals are the profile's extrinsic sigmas)
-        self.told_calibration = noise_profile(cfg.noise)
         self.station_tcp = np.zeros(3)  # where the TCP held the last box measured
         self.station: StationCorrection | None = None  # what the station's check on the cup saw
         self.station_check: dict[str, Any] = {}  # ... as the record states it
@@ -242,16 +240,20 @@ class Episode:
         m = measure_box(self.look("station"), Pose(rot, pos), self.perception.measure)
         if not (m.ok and self.station):
             return m
-        error = self.station.at(pos[2] - m.height - self.cell_config.cameras.station.pos[2])
+        error = self.station.at(self.face_distance(m))
         return replace(m, offset=m.offset - error[:2], height=m.height - error[2])
+
+    def face_distance(self, m: BoxMeasurement) -> float:
+        """From the station camera to the bottom face of the box it measured (m)."""
+        return self.station_tcp[2] - m.height - self.cell_config.cameras.station.pos[2]
 
     # ------------------------------------------------------------------ planning
     def sigmas(self, m: BoxMeasurement, noisy_heightmap: bool) -> SideSigmas | None:
         """The adaptive clearance's error estimate for the box in hand (None: a fixed buffer)."""
         if self.cfg.buffer_mode != ADAPTIVE:
             return None
-        distance = self.station_tcp[2] - m.height - self.cell_config.cameras.station.pos[2]
-        return side_sigmas(m, self.told_calibration, distance, noisy_heightmap, self.cell_config.clearance,
+        # what the cameras' calibration reported: its residuals are the noise profile's extrinsic sigmas
+        return side_sigmas(m, self.noise.cfg, self.face_distance(m), noisy_heightmap, self.cell_config.clearance,
                            station_checked=self.station is not None)
 
     def planned_sizes(self, m: BoxMeasurement, sigmas: SideSigmas | None) -> list[tuple[float, float]]:

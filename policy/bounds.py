@@ -116,8 +116,9 @@ def check_seed(seed: Any) -> int:
     return check_value(seed, int, SEEDS, "a seed")
 
 
-def arg_type(kind: type, interval: str | Interval):
-    """argparse type: the flag's text as a `kind` in `interval` (argparse's one-line error names the flag)."""
+def arg_type(kind: type, interval: str | Interval, what: str = ""):
+    """argparse type: the flag's text as a `kind` in `interval` (argparse's one-line error names
+    the flag; `what` names the value in it, e.g. "a seed")."""
     bound = interval if isinstance(interval, Interval) else Interval(interval)
 
     def parse(text: str) -> Any:
@@ -128,7 +129,7 @@ def arg_type(kind: type, interval: str | Interval):
         try:
             return _checked(kind, value, bound, None)
         except _Refused as refused:
-            raise argparse.ArgumentTypeError(f"must be {refused.allowed}, got {text}") from None
+            raise argparse.ArgumentTypeError(f"{what + ' ' if what else ''}must be {refused.allowed}, got {text}") from None
 
     return parse
 

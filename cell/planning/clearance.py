@@ -92,7 +92,6 @@ def side_sigmas(m: BoxMeasurement, told: NoiseConfig, camera_distance_m: float, 
     centre = math.hypot(1e-3 * cfg.motion_sigma_mm, offset)
     yaw = math.hypot(rot, math.radians(cfg.motion_yaw_sigma_deg), cfg.pick_yaw_share * math.radians(told.pick_yaw_sigma_deg))
     edge = m.edge_sigma  # one side's fit; a side sits half a length error off, the length's error is two sides'
-
     carry = 1e-3 * cfg.carry_sigma_mm
 
     def side(other_half_length: float) -> float:
@@ -127,6 +126,10 @@ class PlacedBox:
     y1: float
     top: float
     sigma: float = 0.0  # its sides' predicted error when it was placed (m)
+
+    def spans(self, axis: int) -> tuple[tuple[float, float], tuple[float, float]]:
+        """(its extent along `axis`, its extent across it): axis 0 is x, 1 is y."""
+        return ((self.x0, self.x1), (self.y0, self.y1)) if axis == 0 else ((self.y0, self.y1), (self.x0, self.x1))
 
 
 @dataclass(frozen=True)
@@ -166,7 +169,7 @@ def room(heightmap: np.ndarray, p: Placement, reach_cells: tuple[int, int], plac
                 best = Facing(free, sigma)
 
         for b in tall:  # the boxes the robot placed on this side, as it believes
-            (a0, a1), (c0, c1) = ((b.x0, b.x1), (b.y0, b.y1)) if axis == 0 else ((b.y0, b.y1), (b.x0, b.x1))
+            (a0, a1), (c0, c1) = b.spans(axis)
             if c0 < span_across[1] and c1 > span_across[0]:
                 if low and (a0 + a1) / 2 < edge and a1 > edge - r * cell:
                     meet(edge - a1, b.sigma)
@@ -188,7 +191,7 @@ def room(heightmap: np.ndarray, p: Placement, reach_cells: tuple[int, int], plac
 
 def _overlaps(b: PlacedBox, axis: int, along: tuple[float, float], across: tuple[float, float]) -> bool:
     """Whether the believed box covers part of the cell spanning `along` x `across` (axis: 0 x, 1 y)."""
-    (a0, a1), (c0, c1) = ((b.x0, b.x1), (b.y0, b.y1)) if axis == 0 else ((b.y0, b.y1), (b.x0, b.x1))
+    (a0, a1), (c0, c1) = b.spans(axis)
     return a0 < along[1] and a1 > along[0] and c0 < across[1] and c1 > across[0]
 
 
