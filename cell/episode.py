@@ -143,6 +143,7 @@ class Episode:
         self.pick_load: dict[str, float] = {}  # peak cup load lifting the item in hand out of the pile
         self.lost: set[int] = set()  # boxes found in neither bin (judged after every item)
         self.later: list[tuple[np.ndarray, float]] = []  # faces left for later (Episode.pick): (point, radius)
+        self.attempts: list[dict[str, str]] = []  # the item's failed pick attempts before the box in hand
         self.plans_rejected = 0  # the policy's choices the cell's support check vetoed, all items
 
     # ------------------------------------------------------------------ sensing
@@ -165,6 +166,7 @@ class Episode:
         # (point, radius) where a pick failed: a face that did not seal is tried elsewhere on
         # it, a box stuck in the pile, out of the wrist's reach or put back is left out as a whole
         failed: list[tuple[np.ndarray, float]] = []
+        self.attempts = []
         for _ in range(PICK_ATTEMPTS):
             box, picked, why = self.pick(failed)
             if box is None:
@@ -183,6 +185,7 @@ class Episode:
             why = f"unmeasurable: {m.reason}" if not m.ok else (
                 f"too_tall: the box stands {1000 * m.height:.0f} mm tall, the packing bin is "
                 f"{1000 * self.frame.inner_size[2]:.0f} mm deep")
+            self.attempts.append({"kind": "unmeasurable" if not m.ok else "too_tall", "detail": why[:MAX_DETAIL]})
             failure = self.cell.put_back(picked.point, picked.tool_yaw)
             if failure:
                 self.failures.append(Failure(len(self.items), "ik", f"put back: {failure}"))
@@ -223,6 +226,7 @@ class Episode:
                 failed.append((target.position, whole_face))  # a tilted face whose normal the wrist cannot follow
                 self.later.append((target.position, whole_face))
                 why = f"the arm cannot approach the face at {np.round(point, 3).tolist()} close enough to its normal"
+                self.attempts.append({"kind": "approach", "detail": why})
                 continue
             outcome = self.cell.pick(-1, point, target.yaw + err.dyaw, normal=axis)
             if outcome.ok:
@@ -238,6 +242,7 @@ class Episode:
             if outcome.failure in LEAVE_FACE:
                 self.later.append((target.position, whole_face))
             why = outcome.detail
+            self.attempts.append({"kind": outcome.failure, "detail": why[:MAX_DETAIL]})
             self.cell.park()
         return None, None, f"unpickable: {why}"
 
@@ -432,6 +437,7 @@ class Episode:
             "payload": {"told_kg": round(told.mass, 4), "true_kg": round(true_payload.mass, 4),
                         "com_error_mm": _mm(np.linalg.norm(told.com - true_payload.com))},
             "pick_load": self.pick_load,
+            "pick_attempts_failed": self.attempts,  # stuck, blocked, no seal, ... before this box was picked
             "decision_ms": round(plan.decision_ms, 3),
             "plans_rejected": vetoed,
             "failures": [f.kind for f in failures],

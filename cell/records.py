@@ -76,6 +76,9 @@ class EpisodeRecord:
     catalog: str = ""  # the box catalog the pile was drawn from
     catalog_sha256: str = ""
     cell_preset: str = ""  # the shipped cell preset, "default" for the default cell
+    # every cell parameter that differs from the default cell's (the preset's and a --config
+    # file's alike; the episode table aside, the fields above state it), dotted path -> value
+    config_changes: dict[str, Any] = field(default_factory=dict)
     # extras
     key: str = ""  # identity of (cell config, episode config, weights, catalog): what a resumed sweep skips
     planned_utilization: float = 0.0  # what the plan believed it packed (measured dims)
@@ -100,11 +103,31 @@ class EpisodeRecord:
         return dataclasses.asdict(self)
 
 
-def provenance(cell_config: Any, cfg: Any, checkpoint_sha256: str) -> dict[str, str]:
-    """What made an episode, as its record states it: buffer mode, weights, catalog, preset."""
+def provenance(cell_config: Any, cfg: Any, checkpoint_sha256: str) -> dict[str, Any]:
+    """What made an episode, as its record states it: buffer mode, weights, catalog, preset,
+    and every cell parameter set away from the default cell."""
     catalog = cell_config.pile.load_catalog()
+    changes = {k: v for k, v in changed_fields(cell_config, type(cell_config)()).items()
+               if not k.startswith("episode.") and k != "preset"}
     return {"buffer_mode": cfg.buffer_mode, "checkpoint_sha256": checkpoint_sha256, "catalog": catalog.name,
-            "catalog_sha256": catalog.sha256, "cell_preset": cell_config.preset or "default"}
+            "catalog_sha256": catalog.sha256, "cell_preset": cell_config.preset or "default",
+            "config_changes": changes}
+
+
+def changed_fields(config: Any, default: Any, prefix: str = "") -> dict[str, Any]:
+    """Dotted path -> value of every dataclass field of `config` that differs from `default`'s."""
+    if not (dataclasses.is_dataclass(config) and type(config) is type(default)):
+        return {} if config == default else {prefix.rstrip("."): _jsonable(config)}
+    out: dict[str, Any] = {}
+    for f in dataclasses.fields(config):
+        out.update(changed_fields(getattr(config, f.name), getattr(default, f.name), f"{prefix}{f.name}."))
+    return out
+
+
+def _jsonable(value: Any) -> Any:
+    if dataclasses.is_dataclass(value):
+        return dataclasses.asdict(value)
+    return list(value) if isinstance(value, tuple) else value
 
 
 def crash_record(episode: int, cfg: Any, key: str, error: str, made_by: dict[str, str]) -> EpisodeRecord:

@@ -10,7 +10,9 @@ or ragged face is pickable where the cup's whole disk fits on its points (a dist
 transform on a raster of them). The highest face within `max_tilt_deg` with such a
 point that keeps clear of the bin walls, has no higher surface over the tool head
 (above the face's plane) and is reachable is chosen; the suction point is the one
-nearest the face's centroid.
+nearest the face's centroid. Faces with something higher against their edge (a box
+lying across them, lifted with them and shaken off over the rim) come after every face
+without, whatever their height.
 
 Depth noise: the frame's own stereo noise (sigma_z = k z^2, k read off the frame by
 `surface.stereo_noise_coefficient`, as a datasheet would give it) sets the thresholds
@@ -61,6 +63,11 @@ class PickConfig:
     wall_clearance_m: float = within(0.005, "[0, 0.1]")  # from the cup's rim to an inner wall
     head_radius_m: float = within(0.035, "[0, 0.5]")  # around the suction point nothing may stand higher ...
     head_clearance_m: float = within(0.005, "[0, 0.5]")  # ... than the face plus this (tool clearance)
+    # something higher (than the face plus head_clearance_m) seen this close to a face's edge may
+    # lie on it (a box lying across it rode up with it and was shaken off over the rim on the way
+    # to the station, seeds 15 and 39 of the 2026-12-18 run); such faces come after every clear one
+    touch_m: float = within(0.01, "[0, 0.1]")
+    touch_min_points: int = within(20, "[1, 100000]")  # ... this many points, beyond the odd noise spike
     plane_band_m: float = within(0.003, "(0, 0.1]")  # face points lie within this of the face plane, or 3 sigmas of the filtered depth noise
     raster_m: float = within(0.002, "[0.0005, 0.05]")  # cell of the raster on which the cup's disk is fitted into a face
     register_on_rim: bool = True  # refer each frame to the source bin's rim: heights (perception.rim) and sideways
@@ -247,6 +254,31 @@ def _distance(mask: np.ndarray, cell: float) -> np.ndarray:
     return cv2.distanceTransform(mask, cv2.DIST_L2, 5) * cell
 
 
+def _higher_points(face: TopFace, seen: np.ndarray, lo: np.ndarray, size: np.ndarray, cfg: PickConfig) -> np.ndarray:
+    """The seen points over the box [lo, lo + size) of the bin floor that stand above the face's
+    own plane (a tilted face rises across the cup itself) beyond the depth noise seen on it."""
+    near = seen[np.all((seen[:, :2] >= lo) & (seen[:, :2] < lo + size), axis=1)]
+    return near[near[:, 2] - face.plane_z(near[:, :2]) > cfg.head_clearance_m + 3.0 * face.spread_m]
+
+
+def _against_higher(face: TopFace, grid: BinGrid, seen: np.ndarray, cfg: PickConfig) -> bool:
+    """Whether something higher touches the face's edge (within `touch_m`, inside the bin):
+    a box lying across it, or a taller neighbour; from above they look alike, and only the
+    first rides up with the face, so a face with neither goes first."""
+    cell = cfg.raster_m
+    lo = face.points[:, :2].min(axis=0) - cfg.touch_m - 2 * cell
+    shape = tuple(int(v) for v in np.ceil((face.points[:, :2].max(axis=0) + cfg.touch_m + 2 * cell - lo) / cell))
+    higher = _higher_points(face, seen, lo, np.array(shape) * cell, cfg)
+    L, W, _ = grid.inner_size
+    m = cfg.wall_clearance_m  # the walls' own tops and inner faces are not boxes
+    higher = higher[(higher[:, 0] > m) & (higher[:, 0] < L - m) & (higher[:, 1] > m) & (higher[:, 1] < W - m)]
+    if len(higher) < cfg.touch_min_points:
+        return False
+    near = _distance(1 - _occupied(face.points[:, :2], lo, shape, cell), cell) <= cfg.touch_m
+    ij = np.floor((higher[:, :2] - lo) / cell).astype(int)
+    return int(near[ij[:, 0], ij[:, 1]].sum()) >= cfg.touch_min_points
+
+
 def _suction_point(face: TopFace, grid: BinGrid, seen: np.ndarray, cfg: PickConfig,
                    reachable: Callable[[np.ndarray], bool] | None) -> tuple[np.ndarray | None, str]:
     """The valid suction point nearest the face's centroid (bin frame), or why there is none:
@@ -266,10 +298,7 @@ def _suction_point(face: TopFace, grid: BinGrid, seen: np.ndarray, cfg: PickConf
     off_wall = (xy[:, 0] > margin) & (xy[:, 0] < L - margin) & (xy[:, 1] > margin) & (xy[:, 1] < W - margin)
     if not off_wall.any():
         return None, "the cup would touch a bin wall"
-    # what stands above the face's own plane (a tilted face rises across the cup itself),
-    # beyond the depth noise seen on the face
-    near = seen[np.all((seen[:, :2] >= lo) & (seen[:, :2] < lo + np.array(shape) * cell), axis=1)]
-    above = near[near[:, 2] - face.plane_z(near[:, :2]) > cfg.head_clearance_m + 3.0 * face.spread_m]
+    above = _higher_points(face, seen, lo, np.array(shape) * cell, cfg)
     free = np.ones(len(xy), dtype=bool)
     if len(above):
         clear = _distance(1 - _occupied(above[:, :2], lo, shape, cell), cell)  # to the nearest higher point
@@ -298,28 +327,33 @@ def choose_pick(frame: DepthFrame, grid: BinGrid, cfg: PickConfig = PickConfig()
     faces, seen = detect_top_faces(frame, grid, cfg)
     if not faces:
         return PickResult(False, "no box top faces in the source bin")
-    checked = []
-    target = None
-    for face in faces:
+    against = [_against_higher(f, grid, seen, cfg) for f in faces]
+    rejected, target = [""] * len(faces), None
+    # faces with nothing higher against their edge first (highest first), the others only when
+    # none of those can be picked
+    for k in sorted(range(len(faces)), key=lambda k: against[k]):
+        face = faces[k]
         if face.tilt_deg > cfg.max_tilt_deg:
-            why = f"tilted {face.tilt_deg:.0f} deg"
+            rejected[k] = f"tilted {face.tilt_deg:.0f} deg"
+        elif target is not None:
+            rejected[k] = "something higher lies against it" if against[k] > against[chosen] else "a higher face was chosen"
         else:
-            point, why = (None, "a higher face was chosen") if target else _suction_point(face, grid, seen, cfg, reachable)
+            point, rejected[k] = _suction_point(face, grid, seen, cfg, reachable)
             if point is not None:
-                R = grid.pose.R
-                axis = R @ np.array([np.cos(face.yaw), np.sin(face.yaw), 0.0])
-                normal = R @ face.normal
-                target = PickTarget(
-                    position=grid.pose.apply(point),
-                    normal=normal,
-                    approach=-normal,
-                    yaw=wrap_half_turn(float(np.arctan2(axis[1], axis[0]))),
-                    face=face,
-                )
-        checked.append(replace(face, rejected=why))
+                target, chosen = _target(face, point, grid), k
+    checked = [replace(f, rejected=why) for f, why in zip(faces, rejected)]
     if target is None:
         return PickResult(False, "no pickable face: " + "; ".join(sorted({f.rejected for f in checked})), faces=checked)
     return PickResult(True, "", target, faces=checked)
+
+
+def _target(face: TopFace, point: np.ndarray, grid: BinGrid) -> PickTarget:
+    """The pick of `point` (bin frame) on `face`, in world coordinates."""
+    R = grid.pose.R
+    axis = R @ np.array([np.cos(face.yaw), np.sin(face.yaw), 0.0])
+    normal = R @ face.normal
+    return PickTarget(position=grid.pose.apply(point), normal=normal, approach=-normal,
+                      yaw=wrap_half_turn(float(np.arctan2(axis[1], axis[0]))), face=face)
 
 
 def pile_top(frame: DepthFrame, grid: BinGrid, beyond_m: float) -> float | None:

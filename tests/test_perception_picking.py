@@ -84,3 +84,29 @@ def test_a_lone_box_against_the_wall_cannot_be_picked():
     res = choose_pick(frame, grid, CFG)
     # the cup either reaches the wall or has the wall's rim standing over it
     assert not res.ok and ("wall" in res.reason or "higher" in res.reason)
+
+
+def _stick_across(with_clear_box: bool):
+    """A box B with a stick (too narrow for the cup) lying across one end of its top, and
+    optionally a lower box C with nothing against it."""
+    grid = source_grid()
+    under = ps.SceneBox(np.array([0.15, 0.16, 0.04]), 0.0, np.array([0.09, 0.07, 0.04]))
+    stick = ps.SceneBox(np.array([0.08, 0.16, 0.095]), 0.0, np.array([0.015, 0.1, 0.015]))
+    clear = ps.SceneBox(np.array([0.34, 0.2, 0.025]), 0.3, np.array([0.05, 0.04, 0.025]))
+    frame, truth = render(grid, [under, stick] + ([clear] if with_clear_box else []))
+    res = choose_pick(frame, grid, CFG)
+    assert res.ok, res.reason
+    return box_under(grid.pose.inverse().apply(res.target.position), truth), res
+
+
+def test_a_face_with_something_higher_lying_against_it_comes_after_a_clear_one():
+    # a box lying across the picked one rides up with it and is shaken off on the way (seeds
+    # 15 and 39 of the 2026-12-18 sweep): the lower box with nothing against it goes first
+    chosen, res = _stick_across(with_clear_box=True)
+    assert chosen == 2, f"picked box {chosen}, not the clear lower box"
+    assert "something higher lies against it" in {f.rejected for f in res.faces}
+
+
+def test_a_face_with_something_against_it_is_still_picked_when_nothing_else_is():
+    chosen, _ = _stick_across(with_clear_box=False)
+    assert chosen == 0

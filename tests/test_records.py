@@ -185,3 +185,20 @@ def test_an_adaptive_row_is_its_own_after_the_fixed_ones_with_its_mean_clearance
 def test_intervals_do_not_depend_on_the_order_records_arrive_in():
     values = [0.41, 0.47, 0.39, 0.52, 0.44, 0.5, 0.36]
     assert bootstrap_mean_interval(values) == bootstrap_mean_interval(values[::-1])
+
+
+def test_a_record_names_every_cell_parameter_set_away_from_the_default():
+    from dataclasses import replace
+
+    from cell.config import CellConfig
+    from cell.episode_config import EpisodeConfig
+    from cell.records import provenance
+
+    assert provenance(CellConfig(), EpisodeConfig(), "")["config_changes"] == {}
+    base = CellConfig()
+    cell = replace(base, pile=replace(base.pile, mass_spread=0.1),
+                   robot=replace(base.robot, ft_sensor=replace(base.robot.ft_sensor, latency_s=0.008)))
+    assert provenance(cell, EpisodeConfig(), "")["config_changes"] == {"pile.mass_spread": 0.1,
+                                                                        "robot.ft_sensor.latency_s": 0.008}
+    paper = provenance(CellConfig.from_preset("paper"), EpisodeConfig(), "")
+    assert paper["cell_preset"] == "paper" and paper["config_changes"]
