@@ -1,14 +1,15 @@
 """Deliberate decisions (`policy/deliberate.py`) against the greedy policy, paired per sequence.
 
 Packs the first N sequences of a test file with the greedy GOPT policy and with each
-deliberation budget K,M,D (top-K candidates, M sampled futures, depth D), and prints Uti,
-Num, the median decision time, and the paired difference of each budget's per-sequence
+deliberation budget K,M,D[,P] (top-K candidates, M sampled futures, depth D; only where the
+policy's top action has under P of its probability), and prints Uti, Num, the median and
+mean decision time, and the paired difference of each budget's per-sequence
 final utilization against greedy's, mean +- its standard error (std of the differences,
 ddof 1, / sqrt(N)). The network runs on one thread (`torch.set_num_threads(1)`), as in
 the cell.
 
     .venv/bin/python -m benchmarks.deliberate [--dataset F.npz] [--instances 50]
-        [--budgets 3,3,3 3,16,3 4,16,5] [--seed 0] [--checkpoint C] [--json]
+        [--budgets 3,16,3 4,16,5 4,16,5,0.9] [--seed 0] [--checkpoint C] [--json]
 """
 
 from __future__ import annotations
@@ -39,9 +40,11 @@ def main() -> None:
     parser.add_argument("--dataset", default=str(DEFAULT_DATASET))
     parser.add_argument("--checkpoint", default=None)
     parser.add_argument("--instances", type=int, default=50)
-    parser.add_argument("--budgets", nargs="+", default=["3,3,3", "3,16,3", "4,16,5"], metavar="K,M,D")
+    parser.add_argument("--budgets", nargs="+", default=["3,16,3", "4,16,5", "4,16,5,0.9"],
+                        metavar="K,M,D[,P]")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", action="store_true", help="also print the rows as one JSON line")
+    parser.add_argument("--progress", action="store_true", help="a progress bar per budget on stderr")
     args = parser.parse_args()
     budgets = [parse_budget(b) for b in args.budgets]
     torch.set_num_threads(1)
@@ -49,22 +52,24 @@ def main() -> None:
     base = load_policy(args.checkpoint)
     greedy = evaluate(base, data, progress=False)
     rows = [{"policy": base.name, "budget": None, "uti": greedy.uti, "num": greedy.num,
-             "decision_ms": greedy.decision_ms, "diff": 0.0, "diff_se": 0.0, "seconds": None}]
-    header = f"{'policy':<20}{'Uti':>8}{'Num':>7}{'ms':>9}{'paired diff (pts)':>22}{'run s':>8}"
+             "decision_ms": greedy.decision_ms, "decision_ms_mean": greedy.decision_ms_mean, "diff": 0.0,
+             "diff_se": 0.0, "seconds": None, "utilizations": greedy.utilizations.tolist()}]
+    header = f"{'policy':<24}{'Uti':>8}{'Num':>7}{'median ms':>11}{'mean ms':>9}{'paired diff (pts)':>22}{'run s':>8}"
     print(f"{len(data.items)} sequences of {data.description}", flush=True)
     print(header)
-    print(f"{base.name:<20}{100 * greedy.uti:>7.2f}%{greedy.num:>7.2f}{greedy.decision_ms:>9.2f}{'':>22}{'':>8}",
-          flush=True)
+    print(f"{base.name:<24}{100 * greedy.uti:>7.2f}%{greedy.num:>7.2f}{greedy.decision_ms:>11.2f}"
+          f"{greedy.decision_ms_mean:>9.2f}", flush=True)
     for budget in budgets:
         policy = deliberate(base, budget, data.item_types, args.seed)
         t0 = time.perf_counter()
-        result = evaluate(policy, data, progress=False)
+        result = evaluate(policy, data, progress=args.progress)
         seconds = time.perf_counter() - t0
         diff, se = paired_difference(result.utilizations, greedy.utilizations)
-        rows.append({"policy": policy.name, "budget": list(budget), "uti": result.uti, "num": result.num,
-                     "decision_ms": result.decision_ms, "diff": diff, "diff_se": se, "seconds": seconds})
-        print(f"{policy.name:<20}{100 * result.uti:>7.2f}%{result.num:>7.2f}{result.decision_ms:>9.2f}"
-              f"{f'{100 * diff:+.2f} +- {100 * se:.2f}':>22}{seconds:>8.0f}", flush=True)
+        rows.append({"policy": policy.name, "budget": str(budget), "uti": result.uti, "num": result.num,
+                     "decision_ms": result.decision_ms, "decision_ms_mean": result.decision_ms_mean, "diff": diff,
+                     "diff_se": se, "seconds": seconds, "utilizations": result.utilizations.tolist()})
+        print(f"{policy.name:<24}{100 * result.uti:>7.2f}%{result.num:>7.2f}{result.decision_ms:>11.2f}"
+              f"{result.decision_ms_mean:>9.2f}{f'{100 * diff:+.2f} +- {100 * se:.2f}':>22}{seconds:>8.0f}", flush=True)
     if args.json:
         sys.stdout.write(json.dumps({"dataset": args.dataset, "instances": len(data.items), "seed": args.seed,
                                      "rows": rows}) + "\n")

@@ -28,13 +28,14 @@ from tqdm import tqdm
 
 from cell.cameras import CameraRenderer
 from cell.config import CellConfig
-from cell.episode_config import ADAPTIVE, EpisodeConfig, describe_buffer, inflated
+from cell.episode_config import ADAPTIVE, EpisodeConfig, describe_buffer, inflated, to_cells
 from cell.failures import OUTCOME_KINDS, judge_placement
 from cell.ground_truth import true_heightmap, true_utilization
 from cell.records import EpisodeRecord, Failure, Stat, provenance
 from cell.robot.payload import measured_payload
 from cell.sim import Cell, Grasp, TrueBox, instability
 from cell.planning.clearance import Fit, PlacedBox, SideSigmas, Sides, fit_in_footprint, inflation, side_sigmas
+from cell.planning.futures import future_item_cells
 from cell.planning.support import stands, support_map
 from cell.video import EpisodeRecorder, VideoOutput, VideoSettings
 from perception.camera import DepthFrame, Pose
@@ -45,14 +46,13 @@ from perception.picking import choose_pick, pile_top
 from perception.station_check import StationCorrection, lip_centre
 from perception.temporal import expose
 from policy.observation import Observation, Placement, build_observation, decode_action
-from policy.registry import make_policy
+from policy.registry import make_deliberate, make_policy
 
 PICK_ATTEMPTS = 8  # faces tried when the cup does not seal, before the pile counts as unpickable
 # pick failures that leave the whole face for later: stuck in the pile, out of the arm's
 # reach, or a descent that met something above the face (another point on it meets it too)
 LEAVE_FACE = ("stuck", "ik", "blocked")
 RETRY_DISTANCE_M = 0.03  # a retry picks at least this far from a point that did not seal
-CELL_TOL = 1e-6  # metres -> cells rounds up; only float noise on an exact multiple is forgiven
 # the ways an episode ends as planned; stopping because perception cannot go on
 # (unpickable, unmeasurable, no_heightmap) needs an operator, so it is no success either
 # (no_stable_fit: placements fit the measured box, but the cell's support check vetoed each one)
@@ -65,15 +65,14 @@ def check_episode_inputs(cfg: EpisodeConfig) -> None:
     """InputError now, before any output is written, for a policy, checkpoint or noise
     profile the episode could not use."""
     noise_profile(cfg.noise)
-    make_policy(cfg.policy, cfg.checkpoint or None)
+    if cfg.deliberate:  # the rollouts need a learned policy with a critic
+        make_deliberate(cfg.policy, cfg.checkpoint or None, cfg.deliberate, item_types=[(1, 1, 1)])
+    else:
+        make_policy(cfg.policy, cfg.checkpoint or None)
 
 
 def video_file(out_dir: str | Path, seed: int) -> Path:
     return Path(out_dir) / f"episode_seed{seed}.mp4"
-
-
-def to_cells(length_m: float, cell: float) -> int:
-    return int(math.ceil(length_m / cell - CELL_TOL))
 
 
 def _mm(x: float) -> float:
@@ -111,7 +110,7 @@ class Episode:
     def __init__(self, cell_config: CellConfig, cfg: EpisodeConfig) -> None:
         self.cfg, self.cell_config = cfg, cell_config
         self.perception = cell_config.perception
-        self.policy = make_policy(cfg.policy, cfg.checkpoint or None)
+        self.policy = make_policy(cfg.policy, cfg.checkpoint or None)  # deliberating: below, with the bin's cells
         if "torch" in sys.modules:  # a learned policy: decide on one core, as the robot loop does
             # (torch's default pool of every core ran a batch-of-one forward 100x slower here)
             sys.modules["torch"].set_num_threads(1)
@@ -132,6 +131,12 @@ class Episode:
                                    cup_radius_m=cell_config.suction.cup_diameter / 2)
         self.heightmap_config = replace(self.perception.heightmap, rim_wall_m=bins.packing.wall_thickness)
         self.bin_size = self.frame.grid
+        if cfg.deliberate:  # futures drawn from the pile's catalog, in this bin's cells
+            from policy.deliberate import deliberate  # torch and numba: only a learned policy needs them
+
+            types, probabilities = future_item_cells(self.cell.catalog.size_distribution(), self.frame.cell,
+                                                     self.bin_size, cfg.buffer_cm, cfg.buffer_mode)
+            self.policy = deliberate(self.policy, cfg.deliberate, types, cfg.seed, probabilities)
         # the first decision compiles/loads the Placement Generator's kernels: not a decision time
         warm = build_observation(np.zeros(self.bin_size[:2], np.int32), self.bin_size, (1, 1, 1))
         self.policy.select(warm)

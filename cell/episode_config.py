@@ -25,11 +25,17 @@ MAX_BUFFER_CM = 5.0
 FIXED_BUFFER_MODES = ("per_side", "gap")
 BUFFER_MODES = (*FIXED_BUFFER_MODES, "adaptive")
 ADAPTIVE = "adaptive"
+CELL_TOL = 1e-6  # metres -> cells rounds up; only float noise on an exact multiple is forgiven
 
 
 def inflated(length_m: float, buffer_cm: float, mode: str) -> float:
     """A measured edge with the fixed buffer the mode adds to it, in metres."""
     return length_m + (2.0 if mode == "per_side" else 1.0) * buffer_cm / 100.0
+
+
+def to_cells(length_m: float, cell: float) -> int:
+    """A measured length in whole grid cells, rounded up (only float noise on an exact multiple is forgiven)."""
+    return int(math.ceil(length_m / cell - CELL_TOL))
 
 
 def buffer_label(buffer_cm: float, mode: str) -> str:
@@ -61,6 +67,9 @@ class EpisodeConfig:
     buffer_mode: str = "per_side"  # BUFFER_MODES
     noise: str = "nominal"  # sensing noise profile (perception.noise)
     max_items: int = 0  # 0: until the source bin is empty or nothing fits
+    # "": the policy decides alone; "K,M,D": each decision deliberated with Monte-Carlo rollouts
+    # (policy.deliberate) over futures drawn from the pile's catalog (cell.planning.futures)
+    deliberate: str = ""
     seed: int = within(0, SEEDS)
     # Failure thresholds.
     tilt_limit_deg: float = within(10.0, "(0, 90]")  # a settled box tilted more than this has toppled
@@ -84,4 +93,8 @@ class EpisodeConfig:
             raise InputError(f"the adaptive buffer sizes itself: leave buffer_cm at 0, got {self.buffer_cm:g}")
         if self.max_items < 0:
             raise InputError(f"max items must be positive (0: no cap), got {self.max_items}")
+        if self.deliberate:
+            from policy.deliberate import parse_budget  # torch: only when asked for
+
+            parse_budget(self.deliberate)
         check_fields(self, "episode")

@@ -76,6 +76,7 @@ class EpisodeRecord:
     catalog: str = ""  # the box catalog the pile was drawn from
     catalog_sha256: str = ""
     cell_preset: str = ""  # the shipped cell preset, "default" for the default cell
+    deliberate: str = ""  # the deliberation budget "K,M,D" over the policy's choices, "" for none
     # every cell parameter that differs from the default cell's (the preset's and a --config
     # file's alike; the episode table aside, the fields above state it), dotted path -> value
     config_changes: dict[str, Any] = field(default_factory=dict)
@@ -104,12 +105,13 @@ class EpisodeRecord:
 
 
 def provenance(cell_config: Any, cfg: Any, checkpoint_sha256: str) -> dict[str, Any]:
-    """What made an episode, as its record states it: buffer mode, weights, catalog, preset,
-    and every cell parameter set away from the default cell."""
+    """What made an episode, as its record states it: buffer mode, deliberation, weights,
+    catalog, preset, and every cell parameter set away from the default cell."""
     catalog = cell_config.pile.load_catalog()
     changes = {k: v for k, v in changed_fields(cell_config, type(cell_config)()).items()
                if not k.startswith("episode.") and k != "preset"}
-    return {"buffer_mode": cfg.buffer_mode, "checkpoint_sha256": checkpoint_sha256, "catalog": catalog.name,
+    return {"buffer_mode": cfg.buffer_mode, "deliberate": cfg.deliberate, "checkpoint_sha256": checkpoint_sha256,
+            "catalog": catalog.name,
             "catalog_sha256": catalog.sha256, "cell_preset": cell_config.preset or "default",
             "config_changes": changes}
 

@@ -48,8 +48,10 @@ def _mean(values: Sequence[float]) -> float:
 
 
 def group_of(record: dict[str, Any]) -> tuple[str, str, str]:
-    """The sweep row an episode belongs to: (policy, noise, buffer label: `0.7` or `adaptive`)."""
-    return record["policy"], record["noise"], buffer_label(record["buffer_cm"], record.get("buffer_mode", "per_side"))
+    """The sweep row an episode belongs to: (policy, `+mcK,M,D` where it deliberated; noise;
+    buffer label: `0.7` or `adaptive`)."""
+    policy = record["policy"] + (f"+mc{record['deliberate']}" if record.get("deliberate") else "")
+    return policy, record["noise"], buffer_label(record["buffer_cm"], record.get("buffer_mode", "per_side"))
 
 
 def buffer_order(label: str) -> tuple[bool, float]:

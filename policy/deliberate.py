@@ -12,8 +12,8 @@ go to the higher logit, so K = 1 is the greedy policy itself.
 
 Future items come from a sampler (`ItemSampler`: `sampler(rng, shape) -> (*shape, 3)` int
 sizes), by default uniform over the RS types {1..5}^3 scaled to the bin (what the
-checkpoint was trained on); `UniformItemSampler(types)` takes any list of types, e.g. a
-dataset's `item_types` or a catalog. Nothing reads the instance's true future items: the
+checkpoint was trained on); `ItemTypeSampler(types, probabilities)` takes any list of types,
+e.g. a dataset's `item_types` or the cell's catalog (`cell.planning.futures`). Nothing reads the instance's true future items: the
 policy sees one `Observation`. Its futures are drawn by its own numpy Generator seeded
 with (seed, a hash of the bin, the heightmap and the item), so the choice is a function of
 the state alone: the same state gives the same choice, in any order, in any instance.
@@ -30,7 +30,8 @@ from __future__ import annotations
 
 import functools
 import hashlib
-from typing import Protocol
+import math
+from typing import NamedTuple, Protocol
 
 import numpy as np
 import torch
@@ -42,11 +43,27 @@ from policy.errors import InputError
 from policy.observation import N_EMS, Observation, decode_action, normalization_scales, reindex_action
 from policy.packing import place
 
-# `--deliberate` alone: about 200 ms per Bin-10 decision on one core of the shared 2-core
-# machine; on the first 50 rs10_test sequences +3.4 +- 1.4 points of Uti over greedy
-# (benchmarks/deliberate.py). Few futures lose: 3,3,3 -1.2 +- 1.3, 4,6,5 -2.1 +- 1.6, and
+
+
+class Budget(NamedTuple):
+    """K candidates, M futures of depth D; the policy's own choice stands, undeliberated,
+    where its probability is at least `confident` (1: every decision is deliberated)."""
+
+    k: int
+    m: int
+    d: int
+    confident: float = 1.0
+
+    def __str__(self) -> str:
+        return f"{self.k},{self.m},{self.d}" + (f",{self.confident:g}" if self.confident < 1 else "")
+
+
+# `--deliberate` alone. 4,16,5 on the first 50 rs10_test sequences: +3.4 +- 1.4 points of Uti
+# over greedy at about 200 ms a Bin-10 decision on one core (benchmarks/deliberate.py); with
+# the confident half of the decisions (top probability >= 0.9) left to the policy, +3.5 +- 1.3
+# at half the rollouts. Few futures lose: 3,3,3 -1.2 +- 1.3, 4,6,5 -2.1 +- 1.6, and
 # full-depth rollouts 3,4,40 -4.8 +- 2.0; 3,16,3 (94 ms) +1.1 +- 1.3, 6,10,5 +1.8 +- 1.4.
-DEFAULT_BUDGET = (4, 16, 5)
+DEFAULT_BUDGET = Budget(4, 16, 5, 0.9)
 MAX_CANDIDATES = 2 * N_EMS  # every action of a state
 MAX_ROLLOUTS = 1024  # K x M: heightmaps and EMS arrays held at once (Bin-100: 41 MB of heightmaps)
 MAX_STATES = 20_000  # K x M x (D + 1) network states per decision: about 10 s on one core
@@ -58,40 +75,56 @@ class ItemSampler(Protocol):
     def __call__(self, rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray: ...
 
 
-class UniformItemSampler:
-    """Items drawn uniformly from a list of types (T, 3)."""
+class ItemTypeSampler:
+    """Items drawn from a list of types (T, 3): uniformly, or with `probabilities` (T,)."""
 
-    def __init__(self, item_types):
+    def __init__(self, item_types, probabilities=None):
         types = np.asarray(item_types, np.int32).reshape(-1, 3)
         if len(types) == 0 or types.min() <= 0:
             raise InputError("an item sampler needs at least one item type of positive sizes")
         self.item_types = types
+        self.probabilities = None
+        if probabilities is not None:
+            p = np.asarray(probabilities, np.float64).reshape(-1)
+            if p.shape != (len(types),) or not np.all(np.isfinite(p)) or p.min() < 0 or p.sum() <= 0:
+                raise InputError(f"item probabilities must be {len(types)} non-negative numbers, not all 0")
+            self.probabilities = p / p.sum()
 
     def __call__(self, rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
-        return self.item_types[rng.integers(0, len(self.item_types), size=shape)]
+        if self.probabilities is None:
+            return self.item_types[rng.integers(0, len(self.item_types), size=shape)]
+        return self.item_types[rng.choice(len(self.item_types), size=shape, p=self.probabilities)]
 
 
 @functools.lru_cache(maxsize=8)
-def rs_sampler(bin_size: tuple[int, int, int]) -> UniformItemSampler:
+def rs_sampler(bin_size: tuple[int, int, int]) -> ItemTypeSampler:
     """Uniform over the RS types {1..5}^3 scaled to the bin (`policy.env.default_item_types`):
     the training distribution of the shipped checkpoint, for any bin."""
-    return UniformItemSampler(default_item_types(bin_size))
+    return ItemTypeSampler(default_item_types(bin_size))
 
 
-def parse_budget(budget) -> tuple[int, int, int]:
-    """`"K,M,D"` (or a 3-sequence) -> (K, M, D); InputError unless three positive integers
-    within the bounds (K <= MAX_CANDIDATES, K x M <= MAX_ROLLOUTS, K x M x (D + 1) <= MAX_STATES)."""
+def parse_budget(budget) -> Budget:
+    """`"K,M,D"` or `"K,M,D,P"` (or such a sequence) -> Budget; InputError unless K, M, D are
+    positive integers within the bounds (K <= MAX_CANDIDATES, K x M <= MAX_ROLLOUTS,
+    K x M x (D + 1) <= MAX_STATES) and P, where given, is a probability in (0, 1]."""
     text = budget if isinstance(budget, str) else ",".join(str(v) for v in budget)
     parts = [p.strip() for p in text.split(",")]
-    usage = f"a deliberation budget is K,M,D (candidates, futures, depth), e.g. {','.join(map(str, DEFAULT_BUDGET))}"
-    if len(parts) != 3:
+    usage = (f"a deliberation budget is K,M,D (candidates, futures, depth) or K,M,D,P (P: the policy's "
+             f"probability above which its choice stands), e.g. {DEFAULT_BUDGET}")
+    if len(parts) not in (3, 4):
         raise InputError(f"{usage}; got {text!r}")
     try:
-        k, m, d = (int(p) for p in parts)
+        k, m, d = (int(p) for p in parts[:3])
     except ValueError:
-        raise InputError(f"{usage}, three positive integers; got {text!r}") from None
+        raise InputError(f"{usage}, K, M, D three positive integers; got {text!r}") from None
     if min(k, m, d) <= 0:
-        raise InputError(f"{usage}, three positive integers; got {text!r}")
+        raise InputError(f"{usage}, K, M, D three positive integers; got {text!r}")
+    try:
+        confident = float(parts[3]) if len(parts) == 4 else 1.0
+    except ValueError:
+        confident = math.nan
+    if not 0.0 < confident <= 1.0:
+        raise InputError(f"{usage}, P a probability in (0, 1]; got {text!r}")
     if k > MAX_CANDIDATES:
         raise InputError(f"deliberation budget {text}: K = {k} candidates, at most {MAX_CANDIDATES} "
                          f"(2 x {N_EMS} actions)")
@@ -100,7 +133,7 @@ def parse_budget(budget) -> tuple[int, int, int]:
     if k * m * (d + 1) > MAX_STATES:
         raise InputError(f"deliberation budget {text}: K x M x (D + 1) = {k * m * (d + 1)} network states per "
                          f"decision, at most {MAX_STATES}")
-    return k, m, d
+    return Budget(k, m, d, confident)
 
 
 # ----------------------------------------------------------------------------- kernels
@@ -141,17 +174,19 @@ class DeliberatePolicy:
     """`base` (a `GOPTPolicy`: `infer`, `normalization`, `logits`) deliberating with K
     candidates, M futures and depth D. A `Policy`: `select(obs) -> int`, deterministic."""
 
-    def __init__(self, base, k: int, m: int, d: int, sampler: ItemSampler | None = None, seed: int = 0):
+    def __init__(self, base, k: int, m: int, d: int, sampler: ItemSampler | None = None, seed: int = 0,
+                 confident: float = 1.0):
         if not (hasattr(base, "infer") and hasattr(base, "normalization") and hasattr(base, "logits")):
             raise InputError(f"deliberation needs a learned policy with a critic (gopt); "
                              f"'{getattr(base, 'name', base)}' has none")
-        self.k, self.m, self.d = parse_budget((k, m, d))
+        self.budget = parse_budget((k, m, d, confident))
+        self.k, self.m, self.d, self.confident = self.budget
         if int(seed) != seed or seed < 0:
             raise InputError(f"a seed must be a non-negative integer, got {seed}")
         self.base = base
         self.sampler = sampler
         self.seed = int(seed)
-        self.name = f"{base.name}+mc{self.k},{self.m},{self.d}"
+        self.name = f"{base.name}+mc{self.budget}"
         self.checkpoint_sha256 = getattr(base, "checkpoint_sha256", "")  # the weights it deliberates with
 
     # -- pieces the tests hold to a one-by-one loop
@@ -176,11 +211,16 @@ class DeliberatePolicy:
 
     def candidates(self, obs: Observation) -> np.ndarray:
         """Up to K feasible actions (over the observation's N slots), highest logit first
-        (ties: lower index first, so the first is the greedy action)."""
+        (ties: lower index first, so the first is the greedy action); the greedy action alone
+        where the policy gives it at least `confident` of its probability."""
         logits = self.base.logits(obs)
         flat = logits.flatten().numpy()
         order = np.argsort(-flat, kind="stable")
         order = order[np.isfinite(flat[order])][: self.k]
+        if self.confident < 1.0 and len(order) > 1:
+            top = 1.0 / np.exp(flat[np.isfinite(flat)] - flat[order[0]]).sum()  # its softmax probability
+            if top >= self.confident:
+                order = order[:1]
         return reindex_action(order, logits.shape[1], obs.action_mask.shape[1]).astype(np.int64)
 
     def evaluate(self, obs: Observation) -> tuple[np.ndarray, np.ndarray]:
@@ -239,9 +279,9 @@ class DeliberatePolicy:
         return int(cands[int(np.argmax(scores))])
 
 
-def deliberate(base, budget=DEFAULT_BUDGET, item_types=None, seed: int = 0) -> DeliberatePolicy:
-    """`base` wrapped with a budget ("K,M,D" or (K, M, D)); futures uniform over `item_types`
-    (None: the RS types scaled to the bin)."""
-    k, m, d = parse_budget(budget)
-    sampler = None if item_types is None else UniformItemSampler(item_types)
-    return DeliberatePolicy(base, k, m, d, sampler, seed)
+def deliberate(base, budget=DEFAULT_BUDGET, item_types=None, seed: int = 0, probabilities=None) -> DeliberatePolicy:
+    """`base` wrapped with a budget ("K,M,D" or (K, M, D)); futures drawn from `item_types`
+    with `probabilities` (None: uniformly; no types: the RS types scaled to the bin)."""
+    k, m, d, confident = parse_budget(budget)
+    sampler = None if item_types is None else ItemTypeSampler(item_types, probabilities)
+    return DeliberatePolicy(base, k, m, d, sampler, seed, confident)

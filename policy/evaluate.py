@@ -29,6 +29,7 @@ class EvalResult:
     sta: float  # standard deviation of the final ratio across instances
     num: float  # mean number of packed items
     decision_ms: float  # median per-decision latency
+    decision_ms_mean: float  # mean per-decision latency (what a policy that thinks longer on some decisions costs)
     exhausted: float  # fraction of instances whose whole sequence was packed (the bin never filled)
     utilizations: np.ndarray
     items_packed: np.ndarray
@@ -43,6 +44,7 @@ class EvalResult:
             "sta": self.sta,
             "num": self.num,
             "decision_ms": self.decision_ms,
+            "decision_ms_mean": self.decision_ms_mean,
             "exhausted": self.exhausted,
         }
 
@@ -66,6 +68,9 @@ def pack_instance(policy: Policy, bin_size, sequence: np.ndarray, times: list[fl
 
 
 def evaluate(policy: Policy, dataset: Dataset, progress: bool = True) -> EvalResult:
+    # the first observation compiles the Placement Generator's kernels: not a decision time (the
+    # policy is not asked, so a seeded one's choices stay as they were)
+    build_observation(np.zeros(dataset.bin_size[:2], np.int32), dataset.bin_size, dataset.items[0, 0])
     times: list[float] = []
     utis = np.zeros(len(dataset.items))
     nums = np.zeros(len(dataset.items), np.int64)
@@ -86,6 +91,7 @@ def evaluate(policy: Policy, dataset: Dataset, progress: bool = True) -> EvalRes
         sta=float(utis.std()),
         num=float(nums.mean()),
         decision_ms=float(np.median(times) * 1e3) if times else float("nan"),
+        decision_ms_mean=float(np.mean(times) * 1e3) if times else float("nan"),
         exhausted=float((nums == dataset.items.shape[1]).mean()),
         utilizations=utis,
         items_packed=nums,

@@ -169,11 +169,12 @@ def make_policy(name: str, checkpoint: str | None = None) -> Policy:
 
 
 def make_deliberate(name: str, checkpoint: str | None = None, budget=None, item_types=None,
-                    seed: int = 0) -> Policy:
+                    seed: int = 0, probabilities=None) -> Policy:
     """Policy `name` deliberating with Monte-Carlo rollouts (`policy.deliberate`, imported
-    lazily): budget "K,M,D" (None: `policy.deliberate.DEFAULT_BUDGET`), futures uniform over
-    `item_types` (None: RS scaled to the bin). InputError for a bad budget (checked before
+    lazily): budget "K,M,D[,P]" (None: `policy.deliberate.DEFAULT_BUDGET`), futures drawn from
+    `item_types` with `probabilities` (None: uniformly; no types: RS scaled to the bin).
+    InputError for a bad budget (checked before
     anything loads) or a policy without a critic. `make_policy` itself is unchanged."""
     deliberate = importlib.import_module("policy.deliberate")
     budget = deliberate.parse_budget(deliberate.DEFAULT_BUDGET if budget is None else budget)
-    return deliberate.deliberate(make_policy(name, checkpoint), budget, item_types, seed)
+    return deliberate.deliberate(make_policy(name, checkpoint), budget, item_types, seed, probabilities)

@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from cell.config import CellConfig, PileConfig, SuctionConfig
-from cell.episode import to_cells
-from cell.episode_config import EpisodeConfig, inflated
+from cell.episode_config import EpisodeConfig, inflated, to_cells
 from cell.records import read_jsonl
-from cell.scene.catalog import RETAIL, catalog_names, draw_pile, load_catalog
+from cell.planning.futures import future_item_cells
+from cell.scene.catalog import RETAIL, Catalog, Sku, catalog_names, draw_pile, load_catalog
 from cell.sweep import grid_jobs, run_jobs
 from cli_helpers import cli_rejection
 from policy.errors import InputError
@@ -226,3 +226,27 @@ def test_an_episode_record_names_its_weights_catalog_preset_and_buffer_mode(tmp_
     assert r["checkpoint_sha256"] == hashlib.sha256(DEFAULT_CHECKPOINTS["gopt"].read_bytes()).hexdigest()
     assert (r["catalog"], r["cell_preset"], r["buffer_mode"]) == ("retail", "default", "gap")
     assert r["catalog_sha256"] == load_catalog(RETAIL).sha256 and r["items_packed"] == 1
+
+
+def test_the_cells_futures_are_its_catalog_in_cells_on_each_face():
+    # one SKU 70 x 35 x 21 mm on 7 mm cells: 10 x 5 x 3 cells; it lies on a face as often as the
+    # face is large (35 x 70 : 21 x 70 : 21 x 35 = 10 : 6 : 3), its footprint long side first
+    sizes = Catalog("one", "", (Sku("a", (0.07, 0.035, 0.021), None, 1.0),)).size_distribution()
+    types, p = future_item_cells(sizes, 0.007, (80, 52, 30), 0.0, "per_side")
+    assert {tuple(t): round(q * 19, 9) for t, q in zip(types.tolist(), p)} == {(10, 5, 3): 10, (10, 3, 5): 6, (5, 3, 10): 3}
+    # a 0.7 cm buffer on every side grows each footprint edge by 14 mm (2 cells); none for adaptive
+    buffered, _ = future_item_cells(sizes, 0.007, (80, 52, 30), 0.7, "per_side")
+    assert sorted(map(tuple, buffered.tolist())) == [(7, 5, 10), (12, 5, 5), (12, 7, 3)]
+    assert sorted(map(tuple, future_item_cells(sizes, 0.007, (80, 52, 30), 0.7, "adaptive")[0].tolist())) == \
+        sorted(map(tuple, types.tolist()))
+    # standing on its end it is taller than a 9-cell bin: never planned, so never expected
+    low, q = future_item_cells(sizes, 0.007, (80, 52, 9), 0.0, "per_side")
+    assert (5, 3, 10) not in map(tuple, low.tolist()) and abs(q.sum() - 1) < 1e-12
+
+
+
+def test_the_retail_rules_sizes_are_what_it_draws_on_average():
+    retail = load_catalog(RETAIL)
+    sizes = retail.size_distribution()
+    assert abs(sum(p for _, p in sizes) - 1.0) < 1e-9
+    assert abs(sum(float(np.prod(s)) * p for s, p in sizes) - retail.mean_volume) < 1e-12

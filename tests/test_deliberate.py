@@ -9,7 +9,7 @@ import torch
 from cli_helpers import cli_rejection
 
 from policy.dataset import sample_rs_dataset
-from policy.deliberate import DEFAULT_BUDGET, DeliberatePolicy, UniformItemSampler, parse_budget
+from policy.deliberate import DEFAULT_BUDGET, DeliberatePolicy, ItemTypeSampler, parse_budget
 from policy.env import apply_action
 from policy.errors import InputError
 from policy.evaluate import pack_instance
@@ -140,15 +140,17 @@ def test_deterministic_for_a_seed(base):
     assert (one.futures(obs) == two.futures(obs)).all()
     assert (one.futures(obs) != DeliberatePolicy(base, 3, 3, 2, seed=6).futures(obs)).any()
     # the default sampler is the RS types of the bin; a sampler over a list of types is the same draw
-    rs = DeliberatePolicy(base, 3, 3, 2, sampler=UniformItemSampler(sample_rs_dataset(1, 1).item_types), seed=5)
+    rs = DeliberatePolicy(base, 3, 3, 2, sampler=ItemTypeSampler(sample_rs_dataset(1, 1).item_types), seed=5)
     assert (rs.futures(obs) == one.futures(obs)).all()
 
 
 def test_budget_parsing():
-    assert parse_budget("4,8,5") == (4, 8, 5) == parse_budget((4, 8, 5))
-    assert parse_budget(" 2, 3 ,1") == (2, 3, 1)
-    assert len(DEFAULT_BUDGET) == 3 and parse_budget(DEFAULT_BUDGET) == DEFAULT_BUDGET
-    for bad in ("4,8", "4,8,5,1", "a,b,c", "4,8,2.5", "0,8,5", "4,-1,5", "4,8,0", "161,1,1", "64,64,1", "100,10,50"):
+    assert parse_budget("4,8,5") == (4, 8, 5, 1.0) == parse_budget((4, 8, 5))
+    assert parse_budget(" 2, 3 ,1") == (2, 3, 1, 1.0)
+    assert parse_budget("4,8,5,0.9") == (4, 8, 5, 0.9) and str(parse_budget("4,8,5,0.90")) == "4,8,5,0.9"
+    assert str(parse_budget("4,8,5,1")) == "4,8,5"
+    assert parse_budget(DEFAULT_BUDGET) == DEFAULT_BUDGET == parse_budget(str(DEFAULT_BUDGET))
+    for bad in ("4,8", "4,8,5,0", "4,8,5,1.5", "4,8,5,x", "4,8,5,nan", "4,8,5,0.9,1", "a,b,c", "4,8,2.5", "0,8,5", "4,-1,5", "4,8,0", "161,1,1", "64,64,1", "100,10,50"):
         with pytest.raises(InputError):
             parse_budget(bad)
 
@@ -180,7 +182,34 @@ def test_eval_deliberates(capsys):
     from policy.registry import make_deliberate
 
     assert build_parser().parse_args(["eval", "--policy", "gopt", "--deliberate"]).deliberate == "default"
-    assert make_deliberate("gopt").name == "gopt+mc{},{},{}".format(*DEFAULT_BUDGET)
+    assert make_deliberate("gopt").name == f"gopt+mc{DEFAULT_BUDGET}"
     assert main(["eval", "--policy", "gopt", "--deliberate", "2,2,1", "--instances", "1", "--json"]) == 0
     result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert result["policy"] == "gopt+mc2,2,1" and result["instances"] == 1 and result["uti"] > 0.5
+
+
+def test_weighted_futures_follow_their_probabilities():
+    sampler = ItemTypeSampler([(1, 1, 1), (2, 2, 2)], probabilities=[0.9, 0.1])
+    draws = sampler(np.random.default_rng(0), (4000,))
+    assert abs((draws[:, 0] == 1).mean() - 0.9) < 0.02
+    with pytest.raises(InputError):
+        ItemTypeSampler([(1, 1, 1)], probabilities=[-1.0])
+
+
+def test_a_confident_policys_choice_stands_undeliberated(base):
+    # the gate: only the decisions where the greedy action has under P of the policy's
+    # probability get rollouts; the others are the greedy action itself
+    states = greedy_states(base, sample_rs_dataset(1, 40, seed=3).items[0])
+    gated = DeliberatePolicy(base, 4, 3, 2, seed=1, confident=0.6)
+    always = DeliberatePolicy(base, 4, 3, 2, seed=1)
+    seen = set()
+    for obs in states:
+        top = float(torch.softmax(base.logits(obs).flatten(), 0).max())
+        cands = gated.candidates(obs)
+        confident = top >= 0.6
+        seen.add(confident)
+        if confident:
+            assert len(cands) == 1 and gated.select(obs) == base.select(obs)
+        else:
+            assert (cands == always.candidates(obs)).all() and gated.select(obs) == always.select(obs)
+    assert seen == {True, False}, "the sequence should meet both kinds of state"

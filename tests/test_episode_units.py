@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cell.episode import _axis_yaw_error, to_cells
+from cell.episode import _axis_yaw_error
+from cell.episode_config import to_cells
 from cell.sim import TrueBox
 
 
@@ -165,3 +166,20 @@ def test_a_box_the_cup_lets_go_of_on_the_way_to_the_station_is_a_dropped_box():
     assert [f.kind for f in ep.failures] == ["dropped"] and "station" in ep.failures[0].detail
     assert "2.90 N m" in ep.failures[0].detail
     ep.cameras.close()
+
+
+def test_a_deliberating_episode_expects_its_catalog_never_its_pile():
+    from cell.config import CellConfig, PileConfig
+    from cell.episode import Episode
+    from cell.episode_config import EpisodeConfig
+    from cell.planning.futures import future_item_cells
+    from policy.deliberate import DeliberatePolicy
+
+    cell_config = CellConfig(pile=PileConfig(min_boxes=1, fill_ratio=0.0))
+    ep = Episode(cell_config, EpisodeConfig(noise="none", deliberate="2,3,1", buffer_cm=0.35))
+    assert isinstance(ep.policy, DeliberatePolicy) and (ep.policy.k, ep.policy.m, ep.policy.d) == (2, 3, 1)
+    types, p = future_item_cells(ep.cell.catalog.size_distribution(), ep.frame.cell, ep.bin_size, 0.35, "per_side")
+    np.testing.assert_array_equal(ep.policy.sampler.item_types, types)
+    np.testing.assert_array_equal(ep.policy.sampler.probabilities, p)
+    record = ep.record("max_items", 0.0, 0.0)
+    assert record.deliberate == "2,3,1" and record.policy == "gopt"

@@ -35,6 +35,10 @@ def _untouched(out):
     (["--episodes", "0"], "episodes"),
     (["--max-items", "-3"], "max items"),
     (["--buffer-cm", "abc"], "a number of cm or adaptive"),
+    (["--deliberate", "4,0,5"], "three positive integers"),
+    (["--deliberate", "4,16"], "K,M,D"),
+    (["--deliberate", "96,16,5"], "K x M"),
+    (["--deliberate"], "a critic"),  # bestfit has none
 ])
 def test_run_rejects_bad_input_and_keeps_earlier_results(out, capsys, extra, message):
     line = cli_rejection(["run", "--out", str(out), "--policy", "bestfit", *extra], capsys)
@@ -72,6 +76,7 @@ def test_unwritable_output_is_rejected_before_anything_runs(tmp_path, capsys):
     (["--buffers", "0", "--noise", "none,loud"], "noise profile"),
     (["--buffers", "0", "--workers", "0"], "workers"),
     (["--buffers", "0", "--ray-address", "127.0.0.1:9"], "--backend ray"),
+    (["--buffers", "0", "--deliberate", "x,y,z"], "three positive integers"),
 ])
 def test_sweep_rejects_bad_input_and_keeps_earlier_results(out, capsys, extra, message):
     line = cli_rejection(["sweep", "--out", str(out), "--episodes", "2", "--policy", "bestfit", *extra], capsys)

@@ -20,6 +20,8 @@ from cell.records import check_out_dir
 from cell.video import VideoSettings
 from policy.errors import InputError
 
+DEFAULT_BUDGET_FLAG = "default"  # `--deliberate` alone
+
 
 def add_cell_arguments(parser: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
     """Flags that choose the cell: a preset, a config file over it, the box catalog."""
@@ -50,6 +52,11 @@ def add_episode_arguments(parser: argparse.ArgumentParser, grid: bool = False) -
     parser.add_argument("--policy", help="packing policy: gopt (default), a heuristic name or a plug-in package.module:Name")
     parser.add_argument("--checkpoint", metavar="FILE", help="policy weights (default: the shipped ones)")
     parser.add_argument("--max-items", type=int, metavar="K", help="stop after K items (default: no cap)")
+    parser.add_argument("--deliberate", nargs="?", const=DEFAULT_BUDGET_FLAG, default=None, metavar="K,M,D[,P]",
+                        help="deliberate each decision of a learned policy with Monte-Carlo rollouts: its top K "
+                             "actions, M futures of depth D drawn from the pile's catalog, where its top action's "
+                             "probability is under P (policy/deliberate.py, cell/planning/futures.py); alone: "
+                             "the default budget")
     if not grid:
         parser.add_argument("--buffer-cm", type=buffer_arg, metavar="B|adaptive",
                             help="buffer around each box, cm, or adaptive: per side from the cell's error estimate "
@@ -102,6 +109,11 @@ def episode_config(args: argparse.Namespace, cell_config: CellConfig) -> Episode
     names = ("seed", "policy", "checkpoint", "max_items", "noise")
     flags: dict[str, Any] = {name: getattr(args, name, None) for name in names}
     cfg = dataclasses.replace(base, **{k: v for k, v in flags.items() if v is not None})
+    if getattr(args, "deliberate", None) is not None:
+        from policy.deliberate import DEFAULT_BUDGET, parse_budget  # torch: only when asked for
+
+        budget = parse_budget(DEFAULT_BUDGET if args.deliberate == DEFAULT_BUDGET_FLAG else args.deliberate)
+        cfg = dataclasses.replace(cfg, deliberate=str(budget))
     buffer, mode = getattr(args, "buffer_cm", None), getattr(args, "buffer_mode", None)
     if buffer is not None:
         return with_buffer(cfg, buffer, mode)

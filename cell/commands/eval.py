@@ -12,6 +12,7 @@ import argparse
 import sys
 
 from cell.cli import int_at_most
+from cell.commands.episode_args import DEFAULT_BUDGET_FLAG
 from policy.dataset import DEFAULT_DATASET, MAX_BIN_SCALE, MAX_BIN_SIDE, MAX_ITEM_SCALE, Dataset, load_dataset
 from policy.errors import InputError
 from policy.evaluate import evaluate
@@ -35,11 +36,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="with --bin-size: multiply every item by K")
     parser.add_argument("--instances", type=int, default=None, help="evaluate the first N instances")
     parser.add_argument("--json", action="store_true", help="print the result as one JSON line")
-    parser.add_argument("--deliberate", nargs="?", const="default", default=None, metavar="K,M,D",
+    parser.add_argument("--deliberate", nargs="?", const=DEFAULT_BUDGET_FLAG, default=None, metavar="K,M,D[,P]",
                         help="deliberate each decision of a learned policy with Monte-Carlo rollouts: its top K "
                              "actions, M sampled futures (uniform over the dataset's item types) of depth D, "
-                             "packed volume + critic value (policy/deliberate.py); alone: the default 4,16,5, "
-                             "about 200 ms a Bin-10 decision on one core")
+                             "packed volume + critic value, where its top action has under P of its probability "
+                             "(policy/deliberate.py); alone: the default 4,16,5,0.9")
 
 
 def eval_dataset(args: argparse.Namespace) -> Dataset:
@@ -61,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
     if args.deliberate is None:
         policy = make_policy(args.policy, args.checkpoint)
     else:
-        budget = None if args.deliberate == "default" else args.deliberate
+        budget = None if args.deliberate == DEFAULT_BUDGET_FLAG else args.deliberate
         policy = make_deliberate(args.policy, args.checkpoint, budget, item_types=dataset.item_types)
     result = evaluate(policy, dataset, progress=sys.stderr.isatty() or not args.json)
     L, W, H = result.bin

@@ -18,6 +18,7 @@ from __future__ import annotations
 import csv
 import hashlib
 import io
+import itertools
 import math
 from dataclasses import dataclass
 from functools import lru_cache
@@ -98,6 +99,16 @@ class Catalog:
                     _retail_edge(rng, self.edge_range)), None
         sku = self.skus[int(rng.choice(len(self.skus), p=_probabilities(self.skus)))]
         return sku.size, sku.mass
+
+    def size_distribution(self) -> list[tuple[tuple[float, float, float], float]]:
+        """(size in m, probability) of every size `draw_size` can give (the retail rule: each
+        combination of edge steps, all equally likely)."""
+        if self.skus:
+            return [(s.size, float(p)) for s, p in zip(self.skus, _probabilities(self.skus))]
+        lo, hi = _retail_steps(self.edge_range)
+        steps = range(lo, hi + 1)
+        return [(tuple(k * EDGE_STEP for k in combo), 1.0 / len(steps) ** 3)
+                for combo in itertools.product(steps, repeat=3)]
 
     @property
     def mean_volume(self) -> float:
