@@ -10,6 +10,7 @@ the cell.
 
     .venv/bin/python -m benchmarks.deliberate [--dataset F.npz] [--instances 50]
         [--budgets 3,16,3 4,16,5 4,16,5,0.9] [--seed 0] [--checkpoint C] [--json]
+        [--bin-scale 10 | --bin-size 80 52 30 --item-scale 3] [--progress]
 """
 
 from __future__ import annotations
@@ -39,6 +40,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--dataset", default=str(DEFAULT_DATASET))
     parser.add_argument("--checkpoint", default=None)
+    parser.add_argument("--bin-scale", type=int, default=1, help="Bin-10 x S (10: Bin-100)")
+    parser.add_argument("--bin-size", type=int, nargs=3, metavar=("L", "W", "H"), help="another bin (the cell's: 80 52 30)")
+    parser.add_argument("--item-scale", type=int, default=1, help="with --bin-size: every item x K (the cell's: 3)")
     parser.add_argument("--instances", type=int, default=50)
     parser.add_argument("--budgets", nargs="+", default=["3,16,3", "4,16,5", "4,16,5,0.9"],
                         metavar="K,M,D[,P]")
@@ -48,7 +52,9 @@ def main() -> None:
     args = parser.parse_args()
     budgets = [parse_budget(b) for b in args.budgets]
     torch.set_num_threads(1)
-    data = load_dataset(args.dataset).head(args.instances)
+    data = load_dataset(args.dataset)
+    data = (data.with_bin(args.bin_size, item_scale=args.item_scale) if args.bin_size else data.scaled(args.bin_scale))
+    data = data.head(args.instances)
     base = load_policy(args.checkpoint)
     greedy = evaluate(base, data, progress=False)
     rows = [{"policy": base.name, "budget": None, "uti": greedy.uti, "num": greedy.num,
@@ -71,7 +77,8 @@ def main() -> None:
         print(f"{policy.name:<24}{100 * result.uti:>7.2f}%{result.num:>7.2f}{result.decision_ms:>11.2f}"
               f"{result.decision_ms_mean:>9.2f}{f'{100 * diff:+.2f} +- {100 * se:.2f}':>22}{seconds:>8.0f}", flush=True)
     if args.json:
-        sys.stdout.write(json.dumps({"dataset": args.dataset, "instances": len(data.items), "seed": args.seed,
+        sys.stdout.write(json.dumps({"dataset": args.dataset, "bin": list(data.bin_size), "instances": len(data.items),
+                                     "seed": args.seed,
                                      "rows": rows}) + "\n")
 
 

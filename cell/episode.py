@@ -207,20 +207,23 @@ class Episode:
         (`self.later`, kept across items): the next items avoid it while anything else is
         pickable, and try it again only then (the pile has changed around it since)."""
 
-        def avoiding(faces: list[tuple[np.ndarray, float]]) -> Callable[[np.ndarray], bool]:
-            def pickable(point: np.ndarray) -> bool:  # not where a pick failed, and within the arm's reach
-                return all(np.linalg.norm(point[:2] - p[:2]) > r for p, r in faces) and self.cell.can_reach(point, 0.0)
-            return pickable
+        def near(faces: list[tuple[np.ndarray, float]]) -> Callable[[np.ndarray], bool]:
+            def avoided(point: np.ndarray) -> bool:  # where a pick failed, or a face left for later
+                return any(np.linalg.norm(point[:2] - p[:2]) <= r for p, r in faces)
+            return avoided
+
+        def reachable(point: np.ndarray) -> bool:
+            return self.cell.can_reach(point, 0.0)
 
         why = ""
         for _ in range(PICK_ATTEMPTS):
             frame = self.look("source")
-            result = choose_pick(frame, self.source_grid, self.pick_config, reachable=avoiding(failed + self.later))
+            result = choose_pick(frame, self.source_grid, self.pick_config, reachable, avoid=near(failed + self.later))
             top = pile_top(frame, self.source_grid, self.cell_config.bins.source.wall_thickness + self.cell.catalog.max_edge / 2)
             if top is not None:  # transfers keep a carried box above the pile as measured now
                 self.cell.set_pile_top(top)
             if not result.ok and result.faces and self.later:  # nothing else left: what was left for later
-                result = choose_pick(frame, self.source_grid, self.pick_config, reachable=avoiding(failed))
+                result = choose_pick(frame, self.source_grid, self.pick_config, reachable, avoid=near(failed))
             if not result.ok:
                 return None, None, "source_empty" if not result.faces else f"unpickable: {result.reason}"
             target, err = result.target, self.noise.pick()

@@ -12,7 +12,8 @@ point that keeps clear of the bin walls, has no higher surface over the tool hea
 (above the face's plane) and is reachable is chosen; the suction point is the one
 nearest the face's centroid. Faces with something higher against their edge (a box
 lying across them, lifted with them and shaken off over the rim) come after every face
-without, whatever their height.
+without, whatever their height, and a face against one the cell has left for later
+(a pick of it failed) comes last.
 
 Depth noise: the frame's own stereo noise (sigma_z = k z^2, k read off the frame by
 `surface.stereo_noise_coefficient`, as a datasheet would give it) sets the thresholds
@@ -75,6 +76,10 @@ class PickConfig:
 
     def __post_init__(self) -> None:
         check_fields(self, "perception.picking")
+
+
+LEFT_FOR_LATER = "left for later (a pick failed there)"
+AGAINST = ("", "something higher lies against it", "a face left for later lies against it")
 
 
 @dataclass(frozen=True)
@@ -261,14 +266,14 @@ def _higher_points(face: TopFace, seen: np.ndarray, lo: np.ndarray, size: np.nda
     return near[near[:, 2] - face.plane_z(near[:, :2]) > cfg.head_clearance_m + 3.0 * face.spread_m]
 
 
-def _against_higher(face: TopFace, grid: BinGrid, seen: np.ndarray, cfg: PickConfig) -> bool:
-    """Whether something higher touches the face's edge (within `touch_m`, inside the bin):
-    a box lying across it, or a taller neighbour; from above they look alike, and only the
-    first rides up with the face, so a face with neither goes first."""
+def _against_higher(face: TopFace, grid: BinGrid, points: np.ndarray, cfg: PickConfig) -> bool:
+    """Whether any of `points` higher than the face touches its edge (within `touch_m`,
+    inside the bin): a box lying across it, or a taller neighbour; from above they look
+    alike, and only the first rides up with the face, so a face with neither goes first."""
     cell = cfg.raster_m
     lo = face.points[:, :2].min(axis=0) - cfg.touch_m - 2 * cell
     shape = tuple(int(v) for v in np.ceil((face.points[:, :2].max(axis=0) + cfg.touch_m + 2 * cell - lo) / cell))
-    higher = _higher_points(face, seen, lo, np.array(shape) * cell, cfg)
+    higher = _higher_points(face, points, lo, np.array(shape) * cell, cfg)
     L, W, _ = grid.inner_size
     m = cfg.wall_clearance_m  # the walls' own tops and inner faces are not boxes
     higher = higher[(higher[:, 0] > m) & (higher[:, 0] < L - m) & (higher[:, 1] > m) & (higher[:, 1] < W - m)]
@@ -280,10 +285,11 @@ def _against_higher(face: TopFace, grid: BinGrid, seen: np.ndarray, cfg: PickCon
 
 
 def _suction_point(face: TopFace, grid: BinGrid, seen: np.ndarray, cfg: PickConfig,
-                   reachable: Callable[[np.ndarray], bool] | None) -> tuple[np.ndarray | None, str]:
+                   reachable: Callable[[np.ndarray], bool] | None,
+                   avoid: Callable[[np.ndarray], bool] | None) -> tuple[np.ndarray | None, str]:
     """The valid suction point nearest the face's centroid (bin frame), or why there is none:
     the cup's whole disk on the face's points (a partly covered face still seals), off the
-    walls, nothing higher over the tool head, reachable."""
+    walls, nothing higher over the tool head, not avoided, reachable."""
     r, cell = cfg.cup_radius_m, cfg.raster_m
     pad = cfg.head_radius_m + 2 * cell
     lo = face.points[:, :2].min(axis=0) - pad
@@ -308,17 +314,25 @@ def _suction_point(face: TopFace, grid: BinGrid, seen: np.ndarray, cfg: PickConf
         return None, "something higher stands over the cup"
     centroid = face.points[:, :2].mean(axis=0)
     order = np.argsort(np.hypot(*(xy[ok] - centroid).T), kind="stable")
+    avoided = 0
     for p in xy[ok][order]:
         point = np.array([p[0], p[1], float(face.plane_z(p))])
-        if reachable is None or reachable(grid.pose.apply(point)):
+        world = grid.pose.apply(point)
+        if avoid is not None and avoid(world):
+            avoided += 1
+        elif reachable is None or reachable(world):
             return point, ""
-    return None, "out of the robot's reach"
+    return None, LEFT_FOR_LATER if avoided == ok.sum() else "out of the robot's reach"
 
 
 def choose_pick(frame: DepthFrame, grid: BinGrid, cfg: PickConfig = PickConfig(),
-                reachable: Callable[[np.ndarray], bool] | None = None) -> PickResult:
+                reachable: Callable[[np.ndarray], bool] | None = None,
+                avoid: Callable[[np.ndarray], bool] | None = None) -> PickResult:
     """The box to pick next (highest valid top face) and its suction pose; never raises
-    on bad frames. `reachable(world_point)` may veto points the arm cannot reach."""
+    on bad frames. `reachable(world_point)` may veto points the arm cannot reach;
+    `avoid(world_point)` marks where the caller will not pick now (a pick failed there, or
+    its face is left for later). A face whose centre is avoided and that stands higher
+    against another face's edge puts that face last: the box left there may lie on it."""
     depth = np.asarray(frame.depth)
     if depth.size == 0 or depth.shape != (frame.intrinsics.height, frame.intrinsics.width):
         return PickResult(False, f"depth image of shape {depth.shape} does not match the camera")
@@ -327,18 +341,22 @@ def choose_pick(frame: DepthFrame, grid: BinGrid, cfg: PickConfig = PickConfig()
     faces, seen = detect_top_faces(frame, grid, cfg)
     if not faces:
         return PickResult(False, "no box top faces in the source bin")
-    against = [_against_higher(f, grid, seen, cfg) for f in faces]
+    left = [f for f in faces if avoid is not None and avoid(grid.pose.apply(f.center))]
+    left_points = np.concatenate([f.points for f in left]) if left else np.zeros((0, 3))
+    # 0: nothing higher against the face's edge; 1: something; 2: a face left for later
+    rank = [2 if _against_higher(f, grid, left_points, cfg) else int(_against_higher(f, grid, seen, cfg))
+            for f in faces]
     rejected, target = [""] * len(faces), None
-    # faces with nothing higher against their edge first (highest first), the others only when
-    # none of those can be picked
-    for k in sorted(range(len(faces)), key=lambda k: against[k]):
+    # by rank, highest first within each: a face against something higher only when no clear
+    # face can be picked, one against a face left for later last
+    for k in sorted(range(len(faces)), key=lambda k: rank[k]):
         face = faces[k]
         if face.tilt_deg > cfg.max_tilt_deg:
             rejected[k] = f"tilted {face.tilt_deg:.0f} deg"
         elif target is not None:
-            rejected[k] = "something higher lies against it" if against[k] > against[chosen] else "a higher face was chosen"
+            rejected[k] = AGAINST[rank[k]] if rank[k] > rank[chosen] else "a higher face was chosen"
         else:
-            point, rejected[k] = _suction_point(face, grid, seen, cfg, reachable)
+            point, rejected[k] = _suction_point(face, grid, seen, cfg, reachable, avoid)
             if point is not None:
                 target, chosen = _target(face, point, grid), k
     checked = [replace(f, rejected=why) for f, why in zip(faces, rejected)]

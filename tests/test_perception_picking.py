@@ -110,3 +110,26 @@ def test_a_face_with_something_higher_lying_against_it_comes_after_a_clear_one()
 def test_a_face_with_something_against_it_is_still_picked_when_nothing_else_is():
     chosen, _ = _stick_across(with_clear_box=False)
     assert chosen == 0
+
+
+def test_a_face_under_one_left_for_later_comes_last():
+    # a box left for later (a pick of it got stuck) lying across another: picking the one under
+    # it carries it along (seed 8 of the 2026-12-23 run); a face against a taller neighbour
+    # goes first, lower as it is
+    grid = source_grid()
+    under = ps.SceneBox(np.array([0.12, 0.12, 0.04]), 0.0, np.array([0.08, 0.06, 0.04]))
+    across = ps.SceneBox(np.array([0.06, 0.12, 0.1]), 0.0, np.array([0.05, 0.04, 0.02]))
+    tall = ps.SceneBox(np.array([0.33, 0.25, 0.075]), 0.0, np.array([0.015, 0.05, 0.075]))
+    beside = ps.SceneBox(np.array([0.388, 0.25, 0.025]), 0.0, np.array([0.04, 0.05, 0.025]))
+    frame, truth = render(grid, [under, across, tall, beside])
+    first = choose_pick(frame, grid, CFG)
+    assert first.ok and box_under(grid.pose.inverse().apply(first.target.position), truth) == 1
+    left = first.target.face.center
+
+    def avoid(world):
+        return np.linalg.norm(grid.pose.inverse().apply(world)[:2] - left[:2]) < 0.06
+
+    res = choose_pick(frame, grid, CFG, avoid=avoid)
+    assert res.ok and box_under(grid.pose.inverse().apply(res.target.position), truth) == 3
+    reasons = {f.rejected for f in res.faces}
+    assert "a face left for later lies against it" in reasons and "left for later (a pick failed there)" in reasons
