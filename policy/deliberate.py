@@ -12,9 +12,9 @@ go to the higher logit, so K = 1 is the greedy policy itself.
 
 Future items come from a sampler (`ItemSampler`: `sampler(rng, shape) -> (*shape, 3)` int
 sizes), by default uniform over the RS types {1..5}^3 scaled to the bin (what the
-checkpoint was trained on); `ItemTypeSampler(types, probabilities)` takes any list of types,
-e.g. a dataset's `item_types` or the cell's catalog (`cell.planning.futures`). Nothing reads the instance's true future items: the
-policy sees one `Observation`. Its futures are drawn by its own numpy Generator seeded
+checkpoint was trained on); `ItemTypeSampler(types, probabilities)` takes any list of
+types, e.g. a dataset's `item_types` or the cell's catalog (`cell.planning.futures`).
+Nothing reads the instance's true future items: the policy sees one `Observation`. Its futures are drawn by its own numpy Generator seeded
 with (seed, a hash of the bin, the heightmap and the item), so the choice is a function of
 the state alone: the same state gives the same choice, in any order, in any instance.
 All K candidates share the same M futures (common random numbers: their difference is
@@ -44,7 +44,6 @@ from policy.observation import N_EMS, Observation, decode_action, normalization_
 from policy.packing import place
 
 
-
 class Budget(NamedTuple):
     """K candidates, M futures of depth D; the policy's own choice stands, undeliberated,
     where its probability is at least `confident` (1: every decision is deliberated)."""
@@ -58,11 +57,11 @@ class Budget(NamedTuple):
         return f"{self.k},{self.m},{self.d}" + (f",{self.confident:g}" if self.confident < 1 else "")
 
 
-# `--deliberate` alone. 4,16,5 on the first 50 rs10_test sequences: +3.4 +- 1.4 points of Uti
-# over greedy at about 200 ms a Bin-10 decision on one core (benchmarks/deliberate.py); with
-# the confident half of the decisions (top probability >= 0.9) left to the policy, +3.5 +- 1.3
-# at half the rollouts. Few futures lose: 3,3,3 -1.2 +- 1.3, 4,6,5 -2.1 +- 1.6, and
-# full-depth rollouts 3,4,40 -4.8 +- 2.0; 3,16,3 (94 ms) +1.1 +- 1.3, 6,10,5 +1.8 +- 1.4.
+# `--deliberate` alone: on all 1000 rs10_test sequences +1.48 +- 0.30 points of Uti over
+# greedy (76.56%), 119 ms mean a Bin-10 decision on one core (docs/deliberation.md). The gate
+# (0.9: the confident half of the decisions left to the policy) halves the time of 4,16,5 at
+# no measurable cost. Few futures lose (first 50: 2,8,3,0.9 -0.1, 3,3,3 -1.2, 4,6,5 -2.1), and
+# so do full-depth rollouts (3,4,40 -4.8).
 DEFAULT_BUDGET = Budget(4, 16, 5, 0.9)
 MAX_CANDIDATES = 2 * N_EMS  # every action of a state
 MAX_ROLLOUTS = 1024  # K x M: heightmaps and EMS arrays held at once (Bin-100: 41 MB of heightmaps)
