@@ -41,7 +41,8 @@ def main() -> None:
     parser.add_argument("--dataset", default=str(DEFAULT_DATASET))
     parser.add_argument("--checkpoint", default=None)
     parser.add_argument("--bin-scale", type=int, default=1, help="Bin-10 x S (10: Bin-100)")
-    parser.add_argument("--bin-size", type=int, nargs=3, metavar=("L", "W", "H"), help="another bin (the cell's: 80 52 30)")
+    parser.add_argument("--bin-size", type=int, nargs=3, metavar=("L", "W", "H"),
+                        help="another bin (the cell's: 80 52 30)")
     parser.add_argument("--item-scale", type=int, default=1, help="with --bin-size: every item x K (the cell's: 3)")
     parser.add_argument("--instances", type=int, default=50)
     parser.add_argument("--budgets", nargs="+", default=["3,16,3", "4,16,5", "4,16,5,0.9"],

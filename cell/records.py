@@ -76,7 +76,7 @@ class EpisodeRecord:
     catalog: str = ""  # the box catalog the pile was drawn from
     catalog_sha256: str = ""
     cell_preset: str = ""  # the shipped cell preset, "default" for the default cell
-    deliberate: str = ""  # the deliberation budget "K,M,D" over the policy's choices, "" for none
+    deliberate: str = ""  # the deliberation budget "K,M,D[,P]" over the policy's choices, "" for none
     # every cell parameter that differs from the default cell's (the preset's and a --config
     # file's alike; the episode table aside, the fields above state it), dotted path -> value
     config_changes: dict[str, Any] = field(default_factory=dict)
@@ -111,8 +111,7 @@ def provenance(cell_config: Any, cfg: Any, checkpoint_sha256: str) -> dict[str, 
     changes = {k: v for k, v in changed_fields(cell_config, type(cell_config)()).items()
                if not k.startswith("episode.") and k != "preset"}
     return {"buffer_mode": cfg.buffer_mode, "deliberate": cfg.deliberate, "checkpoint_sha256": checkpoint_sha256,
-            "catalog": catalog.name,
-            "catalog_sha256": catalog.sha256, "cell_preset": cell_config.preset or "default",
+            "catalog": catalog.name, "catalog_sha256": catalog.sha256, "cell_preset": cell_config.preset or "default",
             "config_changes": changes}
 
 
@@ -132,7 +131,7 @@ def _jsonable(value: Any) -> Any:
     return list(value) if isinstance(value, tuple) else value
 
 
-def crash_record(episode: int, cfg: Any, key: str, error: str, made_by: dict[str, str]) -> EpisodeRecord:
+def crash_record(episode: int, cfg: Any, key: str, error: str, made_by: dict[str, Any]) -> EpisodeRecord:
     """The record of an episode that raised: failed, with its error, so sweeps go on."""
     return EpisodeRecord(
         episode=episode, seed=cfg.seed, policy=cfg.policy, buffer_cm=cfg.buffer_cm, noise=cfg.noise,

@@ -64,7 +64,7 @@ def episode_key(cell_config: Any, episode_config: EpisodeConfig) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()[:20]
 
 
-def made_by_files(cell_config: Any, cfg: EpisodeConfig) -> dict[str, str]:
+def made_by_files(cell_config: Any, cfg: EpisodeConfig) -> dict[str, Any]:
     """The record's provenance fields for an episode before it runs (the weights' hash of
     the file the policy will load)."""
     return provenance(cell_config, cfg, checkpoint_sha256(cfg.policy, cfg.checkpoint or None))

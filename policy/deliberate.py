@@ -14,8 +14,9 @@ Future items come from a sampler (`ItemSampler`: `sampler(rng, shape) -> (*shape
 sizes), by default uniform over the RS types {1..5}^3 scaled to the bin (what the
 checkpoint was trained on); `ItemTypeSampler(types, probabilities)` takes any list of
 types, e.g. a dataset's `item_types` or the cell's catalog (`cell.planning.futures`).
-Nothing reads the instance's true future items: the policy sees one `Observation`. Its futures are drawn by its own numpy Generator seeded
-with (seed, a hash of the bin, the heightmap and the item), so the choice is a function of
+Nothing reads the instance's true future items: the policy sees one `Observation`. Its
+futures are drawn by its own numpy Generator seeded with (seed, a hash of the bin, the
+heightmap and the item), so the choice is a function of
 the state alone: the same state gives the same choice, in any order, in any instance.
 All K candidates share the same M futures (common random numbers: their difference is
 what decides).

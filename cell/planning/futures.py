@@ -22,7 +22,8 @@ from cell.episode_config import ADAPTIVE, inflated, to_cells
 
 
 def future_item_cells(sizes: list[tuple[tuple[float, float, float], float]], cell_m: float,
-                      bin_cells: tuple[int, int, int], buffer_cm: float, buffer_mode: str) -> tuple[np.ndarray, np.ndarray]:
+                      bin_cells: tuple[int, int, int], buffer_cm: float,
+                      buffer_mode: str) -> tuple[np.ndarray, np.ndarray]:
     """(types (T, 3) int cells as (length, width, height), probabilities (T,)) of the next item,
     from the catalog's (size in m, probability) list (`Catalog.size_distribution`)."""
     L, W, H = bin_cells
