@@ -259,6 +259,18 @@ def _distance(mask: np.ndarray, cell: float) -> np.ndarray:
     return cv2.distanceTransform(mask, cv2.DIST_L2, 5) * cell
 
 
+def _raster_around(face: TopFace, pad: float, cell: float) -> tuple[np.ndarray, tuple[int, int]]:
+    """(origin, shape) of a raster of `cell` m covering the face's points and `pad` around them."""
+    lo = face.points[:, :2].min(axis=0) - pad
+    return lo, tuple(int(v) for v in np.ceil((face.points[:, :2].max(axis=0) + pad - lo) / cell))
+
+
+def _off_walls(xy: np.ndarray, grid: BinGrid, margin: float) -> np.ndarray:
+    """Which points (..., 2) of the bin floor lie more than `margin` inside its walls."""
+    L, W, _ = grid.inner_size
+    return (xy[:, 0] > margin) & (xy[:, 0] < L - margin) & (xy[:, 1] > margin) & (xy[:, 1] < W - margin)
+
+
 def _higher_points(face: TopFace, seen: np.ndarray, lo: np.ndarray, size: np.ndarray, cfg: PickConfig) -> np.ndarray:
     """The seen points over the box [lo, lo + size) of the bin floor that stand above the face's
     own plane (a tilted face rises across the cup itself) beyond the depth noise seen on it."""
@@ -271,12 +283,9 @@ def _against_higher(face: TopFace, grid: BinGrid, points: np.ndarray, cfg: PickC
     inside the bin): a box lying across it, or a taller neighbour; from above they look
     alike, and only the first rides up with the face, so a face with neither goes first."""
     cell = cfg.raster_m
-    lo = face.points[:, :2].min(axis=0) - cfg.touch_m - 2 * cell
-    shape = tuple(int(v) for v in np.ceil((face.points[:, :2].max(axis=0) + cfg.touch_m + 2 * cell - lo) / cell))
+    lo, shape = _raster_around(face, cfg.touch_m + 2 * cell, cell)
     higher = _higher_points(face, points, lo, np.array(shape) * cell, cfg)
-    L, W, _ = grid.inner_size
-    m = cfg.wall_clearance_m  # the walls' own tops and inner faces are not boxes
-    higher = higher[(higher[:, 0] > m) & (higher[:, 0] < L - m) & (higher[:, 1] > m) & (higher[:, 1] < W - m)]
+    higher = higher[_off_walls(higher, grid, cfg.wall_clearance_m)]  # the walls' own tops and inner faces are not boxes
     if len(higher) < cfg.touch_min_points:
         return False
     near = _distance(1 - _occupied(face.points[:, :2], lo, shape, cell), cell) <= cfg.touch_m
@@ -291,17 +300,13 @@ def _suction_point(face: TopFace, grid: BinGrid, seen: np.ndarray, cfg: PickConf
     the cup's whole disk on the face's points (a partly covered face still seals), off the
     walls, nothing higher over the tool head, not avoided, reachable."""
     r, cell = cfg.cup_radius_m, cfg.raster_m
-    pad = cfg.head_radius_m + 2 * cell
-    lo = face.points[:, :2].min(axis=0) - pad
-    shape = tuple(int(v) for v in np.ceil((face.points[:, :2].max(axis=0) + pad - lo) / cell))
+    lo, shape = _raster_around(face, cfg.head_radius_m + 2 * cell, cell)
     on_face = _distance(_occupied(face.points[:, :2], lo, shape, cell), cell) >= r
     if not on_face.any():
         return None, "the cup's disk does not fit on the face"
     ij = np.argwhere(on_face)
     xy = lo + (ij + 0.5) * cell
-    L, W, _ = grid.inner_size
-    margin = r + cfg.wall_clearance_m
-    off_wall = (xy[:, 0] > margin) & (xy[:, 0] < L - margin) & (xy[:, 1] > margin) & (xy[:, 1] < W - margin)
+    off_wall = _off_walls(xy, grid, r + cfg.wall_clearance_m)
     if not off_wall.any():
         return None, "the cup would touch a bin wall"
     above = _higher_points(face, seen, lo, np.array(shape) * cell, cfg)
