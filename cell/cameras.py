@@ -81,6 +81,17 @@ class CameraRenderer:
             name=camera,
         )
 
+    def silhouette(self, data: mujoco.MjData, camera: str, width: int, height: int, geoms: np.ndarray) -> np.ndarray:
+        """(height, width) bool: the pixels where one of `geoms` is the nearest surface. The
+        robot's self-filter: it knows its joints and its own model, so it knows where in a
+        frame it sees itself (what it hides there stays unseen)."""
+        r = self._renderer(width, height)
+        r.update_scene(data, camera=camera_id(self.model, camera), scene_option=self._option)
+        r.enable_segmentation_rendering()
+        seg = r.render()
+        r.disable_segmentation_rendering()
+        return (seg[..., 1] == mujoco.mjtObj.mjOBJ_GEOM) & np.isin(seg[..., 0], geoms)
+
     def close(self) -> None:
         for r in self._renderers.values():
             r.close()

@@ -211,6 +211,7 @@ class MotionConfig:
     # the weld's take-over of the pad's contact load ring out (~40 ms) before the lift
     attach_dwell: float = within(0.1, "[0.05, 5]")  # the seal needs 0.05 s at least
     release_dwell: float = within(0.1, "[0, 5]")  # s, vacuum release (blow-off pulse) before retreating
+    look_dwell: float = within(0.1, "[0, 5]")  # s the arm stands still over the pile for the look after the lift (a few depth exposures)
     in_position_dwell: float = within(0.15, "[0, 5]")  # s holding still before the release: the servo's lag decays
     # over the packing bin the arm waits, before it goes in, until the TCP is this close to
     # where it was sent (at most `in_position_max_s`): the fast move down to the rim left the
@@ -252,6 +253,11 @@ class PileConfig:
     mass_spread: float = within(0.25, "[0, 0.9]")
     com_spread: float = within(0.2, "[0, 0.9]")
     drop_gap: float = within(0.02, "[0, 0.5]")  # m between the pile top and the lowest box of a new wave
+    # a box settled with its top this far over the source rim is dropped again, as one that
+    # bounced out: an operator tops a bin up, and does not tower it into the arm's sweep (the
+    # shoulder stands 25 cm over the rim; seed 49's pile stood 36 cm over it, and the upper
+    # arm knocked its top boxes out of the bin on the first transfer)
+    max_above_rim: float = within(0.25, "(0, 2]")
     settle_time: float = within(6.0, "(0, 60]")  # s of physics at most to let the pile come to rest
 
     def __post_init__(self) -> None:

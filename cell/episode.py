@@ -16,6 +16,7 @@ truth (`cell.ground_truth`, `Cell.true_box`) is read only to judge and to record
 from __future__ import annotations
 
 import contextlib
+import functools
 import math
 import sys
 import time
@@ -23,6 +24,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Callable
 
+import cv2
 import numpy as np
 from tqdm import tqdm
 
@@ -39,10 +41,11 @@ from cell.planning.futures import future_item_cells
 from cell.planning.support import stands, support_map
 from cell.video import EpisodeRecorder, VideoOutput, VideoSettings
 from perception.camera import DepthFrame, Pose
+from perception.carry import came_along
 from perception.heightmap import BinGrid, build_heightmap, close_gaps
 from perception.measure import BoxMeasurement, measure_box
 from perception.noise import SensorNoise, noise_profile
-from perception.picking import choose_pick, pile_top
+from perception.picking import TopFace, choose_pick, pile_top
 from perception.station_check import StationCorrection, lip_centre
 from perception.temporal import expose
 from policy.observation import Observation, Placement, build_observation, decode_action
@@ -50,8 +53,9 @@ from policy.registry import make_deliberate, make_policy
 
 PICK_ATTEMPTS = 8  # faces tried when the cup does not seal, before the pile counts as unpickable
 # pick failures that leave the whole face for later: stuck in the pile, out of the arm's
-# reach, or a descent that met something above the face (another point on it meets it too)
-LEAVE_FACE = ("stuck", "ik", "blocked")
+# reach, a descent that met something above the face (another point on it meets it too), or
+# a lift that something came along with
+LEAVE_FACE = ("stuck", "ik", "blocked", "carried")
 RETRY_DISTANCE_M = 0.03  # a retry picks at least this far from a point that did not seal
 # the ways an episode ends as planned; stopping because perception cannot go on
 # (unpickable, unmeasurable, no_heightmap) needs an operator, so it is no success either
@@ -152,13 +156,28 @@ class Episode:
         self.plans_rejected = 0  # the policy's choices the cell's support check vetoed, all items
 
     # ------------------------------------------------------------------ sensing
-    def look(self, camera: str) -> DepthFrame:
+    def look(self, camera: str, self_filter: bool = False) -> DepthFrame:
         """A depth frame from `camera`: exposures of the still scene averaged until the depth
-        noise falls to the cameras' target (each exposure with fresh sensor noise)."""
+        noise falls to the cameras' target (each exposure with fresh sensor noise). With
+        `self_filter`, the pixels where the robot sees itself are missing."""
         cams = self.cell_config.cameras
         c = getattr(cams, camera)
         scene = self.cameras.render(self.cell.data, camera, c.width, c.height)
-        return expose(lambda: self.noise.frame(scene), cams.exposure_target_noise_m, cams.max_exposures)
+        frame = expose(lambda: self.noise.frame(scene), cams.exposure_target_noise_m, cams.max_exposures)
+        if not self_filter:
+            return frame
+        own = self.cameras.silhouette(self.cell.data, camera, c.width, c.height, self.cell.robot_geoms)
+        pad = self.perception.carry.self_padding_px
+        if pad:  # a self-filter pads the robot's model: the silhouette's edge pixels mix it with what is behind
+            own = cv2.dilate(own.astype(np.uint8), np.ones((2 * pad + 1, 2 * pad + 1), np.uint8)).astype(bool)
+        return replace(frame, depth=np.where(own, 0.0, frame.depth).astype(frame.depth.dtype))
+
+    def look_after_lift(self, before: DepthFrame, face: TopFace) -> str:
+        """The look down after a lift: what rose with the box in the cup since `before`, the
+        look its `face` was picked on ("" for nothing)."""
+        cup_z = float(self.cell.tcp_pose()[0][2] - self.source_grid.pose.t[2])  # from the joints
+        return came_along(before, self.look("source", self_filter=True), self.source_grid, face, cup_z,
+                          self.cell.catalog.max_edge, self.perception.carry).reason
 
     def look_into_packing_bin(self) -> list[DepthFrame]:
         """A frame from each packing-bin camera (`cameras.packing_views`), fused by the heightmap."""
@@ -236,7 +255,8 @@ class Episode:
                 why = f"the arm cannot approach the face at {np.round(point, 3).tolist()} close enough to its normal"
                 self.attempts.append({"kind": "approach", "detail": why})
                 continue
-            outcome = self.cell.pick(-1, point, target.yaw + err.dyaw, normal=axis)
+            outcome = self.cell.pick(-1, point, target.yaw + err.dyaw, normal=axis,
+                                     look=functools.partial(self.look_after_lift, frame, target.face))
             if outcome.ok:
                 self.pick_load = {"pull_n": round(outcome.max_pull, 3), "moment_nm": round(outcome.max_moment, 3)}
                 self.later = [(p, r) for p, r in self.later if np.linalg.norm(target.position[:2] - p[:2]) > r]

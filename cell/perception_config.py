@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from perception.carry import CarryConfig
 from perception.heightmap import HeightmapConfig
 from perception.measure import MeasureConfig
 from perception.picking import PickConfig
@@ -19,3 +20,4 @@ class PerceptionConfig:
     heightmap: HeightmapConfig = field(default_factory=HeightmapConfig)  # packing-bin heightmap
     picking: PickConfig = field(default_factory=PickConfig)  # pick detection in the source bin
     measure: MeasureConfig = field(default_factory=MeasureConfig)  # in-hand box at the station
+    carry: CarryConfig = field(default_factory=CarryConfig)  # the look after the lift: did anything come along

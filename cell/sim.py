@@ -49,7 +49,7 @@ from cell.robot.force_torque import WristSensor
 from cell.robot.payload import Payload, nominal_payload
 from cell.scene.catalog import BoxSpec
 from cell.scene.pile import PileDropper, pile_boxes
-from cell.scene.compose import SceneNames, compile_model, compose
+from cell.scene.compose import SceneNames, compile_model, compose, robot_geoms
 from cell.robot.suction import Suction
 from policy.errors import InputError
 
@@ -202,6 +202,7 @@ class Cell:
         self.box_bodies = np.array([m.body(n).id for n in self.names.boxes])
         self.box_vadr = np.array([m.jnt_dofadr[m.body_jntadr[b]] for b in self.box_bodies])
         self.box_geoms = np.array([m.geom(n).id for n in self.names.boxes])
+        self.robot_geoms = robot_geoms(m)
         self.tcp_site = m.site(self.names.tcp_site).id
         self.suction = Suction(m, self.data, self.names, config.suction)
         self.wrist = WristSensor(m, self.data, self.names.wrist_sensors, self.suction.tool_body, self.tcp_site,
@@ -376,9 +377,12 @@ class Cell:
         return BinFrame(origin=origin, inner_size=inner, cell=self.config.bins.grid_cell, grid=self.config.bins.grid_size())
 
     # ------------------------------------------------------------------ actions
-    def pick(self, box: int, point: np.ndarray, yaw: float, normal: np.ndarray | None = None) -> PickOutcome:
+    def pick(self, box: int, point: np.ndarray, yaw: float, normal: np.ndarray | None = None,
+             look: Callable[[], str] | None = None) -> PickOutcome:
         """Suction pick at `point` on the box's top face, tool yaw `yaw`, approaching along the
-        face `normal` (default straight down; a tilted face is approached square-on)."""
+        face `normal` (default straight down; a tilted face is approached square-on). `look`,
+        called with the box lifted clear of where it lay and the arm still, says what came
+        along with it ("" for nothing); anything puts the box back ("carried")."""
         t0, mc = self.data.time, self.config.motion
         point = np.asarray(point, dtype=float)
         if self.suction.held is not None:
@@ -415,7 +419,7 @@ class Cell:
         # pad's contact load rings for ~40 ms here, at up to 6 N m, none of it a real peel)
         self._hold(mc.attach_dwell, None)
         mon = _Monitor()
-        failure = self._lift_out(point, up, yaw, mon)
+        failure = self._lift_out(point, up, yaw, mon, look)
         detail = f"requested box {box}, sealed box {seal.box}" if 0 <= box != seal.box else ""
         load = (mon.max_pull, mon.max_moment)
         if mon.dropped:
@@ -425,7 +429,8 @@ class Cell:
             return PickOutcome(False, None, kind, why, self.data.time - t0, *load)
         return PickOutcome(True, seal.box, None, detail, self.data.time - t0, *load)
 
-    def _lift_out(self, point: np.ndarray, up: np.ndarray, yaw: float, mon: _Monitor) -> tuple[str, str] | None:
+    def _lift_out(self, point: np.ndarray, up: np.ndarray, yaw: float, mon: _Monitor,
+                  look: Callable[[], str] | None = None) -> tuple[str, str] | None:
         """Take a sealed box out of the pile: slowly (`unstick_speed`) straight out along the
         face normal (a nested box slides out of its neighbours instead of levering them),
         then up at `lift_speed` until its bottom is above where its top was (its height
@@ -434,8 +439,9 @@ class Cell:
 
         The lift is guarded by the cup's load as the wrist force-torque sensor reads it: a
         box wedged in the pile that loads the cup past `lift_abort_load` of its rating is
-        put back down and let go ("stuck"), before the seal would break. Returns
-        (failure kind, detail) or None; a drop is left in `mon`."""
+        put back down and let go ("stuck"), before the seal would break; so is one that
+        `look`, from the still arm over the pile once the box is clear, sees carrying
+        something ("carried"). Returns (failure kind, detail) or None; a drop is left in `mon`."""
         mc = self.config.motion
         start = self._current_pose()
         unstuck, clear = self._lift_poses(start.pos, up, yaw)
@@ -465,7 +471,7 @@ class Cell:
         turn = float(np.arccos(np.clip(start.axis @ clear.axis, -1.0, 1.0)))
         rise = float(np.linalg.norm(clear.pos - unstuck.pos))
         rise_speed = min(mc.lift_speed, rise * mc.lift_turn_speed / turn) if turn > 1e-6 else mc.lift_speed
-        failure = None
+        failure, carried = None, ""
         # guarded while the box can still be caught in the pile; the fast move once it is clear
         # is not: the tool's inertia there reads as up to 1.8 N m at the cup
         for a, b, speed, stop in ((start, unstuck, mc.unstick_speed, overloaded), (unstuck, clear, rise_speed, overloaded),
@@ -473,7 +479,13 @@ class Cell:
             failure = self._line(a, b, speed, monitor=mon, stop=stop)
             if failure or loads or mon.dropped:
                 break
-        if (loads or failure) and not mon.dropped:
+            if b is clear and look is not None:
+                self._wait_in_position(clear, mon)
+                self._hold(mc.look_dwell, mon)  # the camera's exposures of the still arm
+                carried = look() if self.suction.held is not None else ""
+                if carried:
+                    break
+        if (loads or failure or carried) and not mon.dropped:
             box = self.suction.held
             # a box stuck in the pile or one the arm cannot lift along this path goes back where
             # it was; a seal that breaks on the way back down only lets go a little early
@@ -484,6 +496,8 @@ class Cell:
             self._line(self._current_pose(), lifted, mc.max_tcp_speed)
             if failure:
                 return "ik", f"lifting box {box}: {failure}; put back"
+            if carried:
+                return "carried", f"box {box} lifted: {carried}; put back"
             return "stuck", f"box {box} loaded the cup with {loads[0][0]:.0f} N, {loads[0][1]:.2f} N m lifting it; put back"
         return None
 

@@ -167,7 +167,7 @@ def test_a_face_stuck_in_the_pile_is_left_for_later_items(monkeypatch):
         return PickResult(False, "no pickable face", faces=faces)
 
     tried, stuck = [], {0}  # pick attempts by face; the wedged box is stuck the first time
-    def fake_pick(box, point, yaw, normal=None):
+    def fake_pick(box, point, yaw, normal=None, look=None):
         k = 0 if np.linalg.norm(point[:2] - wedged[:2]) < 0.01 else 1
         tried.append(k)
         if k in stuck:

@@ -249,7 +249,7 @@ def compile_model(arena: mjcf.RootElement, names: SceneNames) -> mujoco.MjModel:
         model = mujoco.MjModel.from_xml_string(arena.to_xml_string(), arena.get_assets())
     except ValueError as exc:
         raise InputError(f"the cell does not compile: {str(exc).splitlines()[0]}") from None
-    robot_root = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, ROBOT_PREFIX.rstrip("/") + "/")
+    robot_root = _robot_root(model)
     for g in range(model.ngeom):
         if model.geom_contype[g] == 0 and model.geom_conaffinity[g] == 0:
             continue
@@ -259,6 +259,16 @@ def compile_model(arena: mjcf.RootElement, names: SceneNames) -> mujoco.MjModel:
         elif model.body_dofnum[body] == 0 and model.body_weldid[body] == 0:
             model.geom_contype[g], model.geom_conaffinity[g] = STATIC, BOX | ROBOT
     return model
+
+
+def robot_geoms(model: mujoco.MjModel) -> np.ndarray:
+    """Every geom of the robot, links, tool and cup: what its self-filter knows of its shape."""
+    root = _robot_root(model)
+    return np.array([g for g in range(model.ngeom) if _in_subtree(model, model.geom_bodyid[g], root)], dtype=int)
+
+
+def _robot_root(model: mujoco.MjModel) -> int:
+    return mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, ROBOT_PREFIX.rstrip("/") + "/")
 
 
 def _in_subtree(model: mujoco.MjModel, body: int, root: int) -> bool:

@@ -2,8 +2,9 @@
 
 Part of building the scene (before the cell starts): boxes wait in a parking row on
 the floor, each wave of `WAVE` boxes is put above the current pile top with a random
-orientation, and physics (`mj_step`) does the rest. Boxes that bounce out of the bin
-are dropped again. The result depends only on the generator state.
+orientation, and physics (`mj_step`) does the rest. Boxes that bounce out of the bin, or
+come to rest towering more than `pile.max_above_rim` over its rim, are dropped again. The
+result depends only on the generator state.
 """
 
 from __future__ import annotations
@@ -76,6 +77,12 @@ class PileDropper:
         inside_xy = np.all(np.abs(p[:2] - self.center) < self.inner[:2] / 2)
         return bool(inside_xy and p[2] > self.floor_z - 0.01)
 
+    def towers(self, i: int) -> bool:
+        """Whether box i's top stands more than `pile.max_above_rim` over the bin's rim."""
+        b, g = self.bodies[i], self.model.body_geomadr[self.bodies[i]]
+        top = self.data.xpos[b][2] + np.abs(self.data.xmat[b].reshape(3, 3)[2]) @ self.model.geom_size[g]
+        return bool(top > self.floor_z + self.inner[2] + self.config.pile.max_above_rim)
+
     def _drop_wave(self, wave: list[int], dropped: list[int], rng: np.random.Generator) -> None:
         # 2 x 2 cells over the bin, second row higher so neighbours never overlap at spawn
         z0 = self._pile_top(dropped) + self.config.pile.drop_gap
@@ -103,7 +110,7 @@ class PileDropper:
             self._drop_wave(order[start : start + WAVE], dropped, rng)
         for _ in range(MAX_REDROPS):
             self.settle(self.config.pile.settle_time)
-            out = [i for i in dropped if not self.in_bin(i)]
+            out = [i for i in dropped if not self.in_bin(i) or self.towers(i)]
             if not out:
                 return
             for start in range(0, len(out), WAVE):

@@ -1,0 +1,85 @@
+"""The look after the lift in the cell: a box lying across the picked one rises with it, the
+overhead camera sees it (the robot's own pixels filtered out), and the box goes back down
+before the arm turns away, instead of carrying the other box over the rim (issue #21: seeds
+13 and 21 of the 2026-12-23 run lost boxes that way).
+
+The pile is made by hand: a carton flat in the source bin and a stick lying across its middle
+and beyond both its sides. The stick is left for later (as a box whose pick failed), so the
+carton's two halves are the faces to pick."""
+
+import dataclasses
+
+import mujoco
+import numpy as np
+import pytest
+
+import cell.episode as episode
+from cell.config import CellConfig
+from cell.episode_config import EpisodeConfig
+from tests.test_steep_picks import _put
+
+CATALOG = "name,length_mm,width_mm,height_mm\ncarton,170,100,60\nstick,200,50,50\n"
+
+
+def _episode(tmp_path, stick_across: bool) -> episode.Episode:
+    csv = tmp_path / "carton_and_stick.csv"
+    csv.write_text(CATALOG)
+    base = CellConfig()
+    config = dataclasses.replace(base, pile=dataclasses.replace(base.pile, catalog=str(csv), min_boxes=2, fill_ratio=0.0),
+                                 physics=dataclasses.replace(base.physics, sleep=False))
+    for seed in range(20):  # a pile drawn with one box of each kind
+        ep = episode.Episode(config, EpisodeConfig(seed=seed, policy="bestfit", noise="none"))
+        edges = [np.sort(2 * ep.cell.model.geom_size[g]) for g in ep.cell.box_geoms]
+        if len(edges) == 2 and abs(edges[0][1] - edges[1][1]) > 0.03:  # middle edges 100 and 50 mm
+            break
+        ep.cameras.close()
+    else:
+        raise AssertionError("no seed drew a carton and a stick")
+    carton, stick = (0, 1) if edges[0][1] > edges[1][1] else (1, 0)
+    src, bins = config.bins.source, config.bins
+    floor = np.array([*src.center_xy, bins.table_height + src.floor_thickness])
+    size = 2 * ep.cell.model.geom_size[ep.cell.box_geoms[carton]]
+    height = np.sort(2 * ep.cell.model.geom_size[ep.cell.box_geoms[carton]])[0]
+    tall = np.sort(2 * ep.cell.model.geom_size[ep.cell.box_geoms[stick]])[0]
+    _put(ep.cell, carton, floor + [0.0, 0.0, height / 2], _lying(ep, carton, up=0, along=[1, 0, 0]))
+    # the stick across the carton's middle along y, or on the floor beside it
+    where = floor + ([0.0, 0.0, height + tall / 2 + 0.001] if stick_across else [0.0, 0.2, tall / 2 + 0.001])
+    _put(ep.cell, stick, where, _lying(ep, stick, up=0, along=[0, 1, 0]))
+    mujoco.mj_forward(ep.cell.model, ep.cell.data)
+    ep.cell.settle(2.0)
+    ep.carton, ep.stick = carton, stick
+    # where a pick of the stick failed: along its middle (the carton's halves lie 6-10 cm aside)
+    ep.stick_left = [(where + [0.0, y, 0.0], 0.024) for y in np.arange(-0.1, 0.101, 0.02)]
+    return ep
+
+
+def _lying(ep: episode.Episode, box: int, up: int, along) -> np.ndarray:
+    """Box axes (columns) laying `box` with its `up`-th shortest edge up (0 or 1), its longest
+    edge `along` (x or y)."""
+    order = np.argsort(ep.cell.model.geom_size[ep.cell.box_geoms[box]])  # local axes, shortest first
+    along = np.asarray(along, float)
+    rot = np.zeros((3, 3))
+    rot[:, order[up]], rot[:, order[2]] = [0.0, 0.0, 1.0], along
+    rot[:, order[1 - up]] = np.cross([0.0, 0.0, 1.0], along)
+    if np.linalg.det(rot) < 0:
+        rot[:, order[1]] *= -1
+    return rot
+
+
+@pytest.mark.parametrize("stick_across", [True, False])
+def test_a_box_lying_across_the_picked_one_is_seen_coming_along_and_put_back(tmp_path, monkeypatch, stick_across):
+    ep = _episode(tmp_path, stick_across)
+    monkeypatch.setattr(episode, "PICK_ATTEMPTS", 1)  # one pick: what the look says of it
+    try:
+        box, picked, why = ep.pick(list(ep.stick_left))
+        if stick_across:
+            assert box is None and [a["kind"] for a in ep.attempts] == ["carried"], (why, ep.attempts)
+            assert "rose with it" in ep.attempts[0]["detail"]
+            assert ep.cell.held is None
+            # truth, to judge only: both boxes back in the source bin, the stick still on the carton
+            assert ep.cell.true_box(ep.carton).location == "source"
+            assert ep.cell.true_box(ep.stick).location == "source"
+        else:  # nothing lies on the carton: the same look lets it go on to the station
+            assert box == ep.carton and ep.attempts == [], (why, ep.attempts)
+    finally:
+        ep.cameras.close()
