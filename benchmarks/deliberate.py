@@ -8,14 +8,19 @@ final utilization against greedy's, mean +- its standard error (std of the diffe
 ddof 1, / sqrt(N)). The network runs on one thread (`torch.set_num_threads(1)`), as in
 the cell.
 
-    .venv/bin/python -m benchmarks.deliberate [--dataset F.npz] [--instances 50]
+    .venv/bin/python -m benchmarks.deliberate [--dataset F.npz] [--instances 50] [--skip 0]
         [--budgets 3,16,3 4,16,5 4,16,5,0.9] [--seed 0] [--checkpoint C] [--json]
-        [--bin-scale 10 | --bin-size 80 52 30 --item-scale 3] [--progress]
+        [--bin-scale 10 | --bin-size 80 52 30 --item-scale 3] [--switch-z 0 1] [--progress]
+
+`--skip S` starts at sequence S; `--switch-z` runs each budget with each switch rule
+(`DeliberatePolicy(switch_z=Z)`: a candidate replaces the greedy action only where its paired
+advantage over it exceeds Z standard errors; 0, the default, is the shipped best-mean rule).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -48,6 +53,10 @@ def main() -> None:
     parser.add_argument("--budgets", nargs="+", default=["3,16,3", "4,16,5", "4,16,5,0.9"],
                         metavar="K,M,D[,P]")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--skip", type=int, default=0, help="experiment: leave out the first S sequences")
+    parser.add_argument("--switch-z", type=float, nargs="+", default=[0.0], metavar="Z",
+                        help="experiment: leave the greedy action only for a paired advantage > Z standard "
+                             "errors; each budget is run with each Z")
     parser.add_argument("--json", action="store_true", help="also print the rows as one JSON line")
     parser.add_argument("--progress", action="store_true", help="a progress bar per budget on stderr")
     args = parser.parse_args()
@@ -55,6 +64,8 @@ def main() -> None:
     torch.set_num_threads(1)
     data = load_dataset(args.dataset)
     data = (data.with_bin(args.bin_size, item_scale=args.item_scale) if args.bin_size else data.scaled(args.bin_scale))
+    if args.skip:
+        data = dataclasses.replace(data, items=data.items[args.skip:])
     data = data.head(args.instances)
     base = load_policy(args.checkpoint)
     greedy = evaluate(base, data, progress=False)
@@ -66,19 +77,21 @@ def main() -> None:
     print(header)
     print(f"{base.name:<24}{100 * greedy.uti:>7.2f}%{greedy.num:>7.2f}{greedy.decision_ms:>11.2f}"
           f"{greedy.decision_ms_mean:>9.2f}", flush=True)
-    for budget in budgets:
-        policy = deliberate(base, budget, data.item_types, args.seed)
+    for budget, z in [(b, z) for b in budgets for z in args.switch_z]:
+        policy = deliberate(base, budget, data.item_types, args.seed, switch_z=z)
+        if z:
+            policy.name += f",z{z:g}"
         t0 = time.perf_counter()
         result = evaluate(policy, data, progress=args.progress)
         seconds = time.perf_counter() - t0
         diff, se = paired_difference(result.utilizations, greedy.utilizations)
-        rows.append({"policy": policy.name, "budget": str(budget), "uti": result.uti, "num": result.num,
+        rows.append({"policy": policy.name, "budget": str(budget), "switch_z": z, "uti": result.uti, "num": result.num,
                      "decision_ms": result.decision_ms, "decision_ms_mean": result.decision_ms_mean, "diff": diff,
                      "diff_se": se, "seconds": seconds, "utilizations": result.utilizations.tolist()})
         print(f"{policy.name:<24}{100 * result.uti:>7.2f}%{result.num:>7.2f}{result.decision_ms:>11.2f}"
               f"{result.decision_ms_mean:>9.2f}{f'{100 * diff:+.2f} +- {100 * se:.2f}':>22}{seconds:>8.0f}", flush=True)
     if args.json:
-        sys.stdout.write(json.dumps({"dataset": args.dataset, "bin": list(data.bin_size), "instances": len(data.items),
+        sys.stdout.write(json.dumps({"dataset": args.dataset, "bin": list(data.bin_size), "instances": len(data.items), "skip": args.skip,
                                      "seed": args.seed,
                                      "rows": rows}) + "\n")
 

@@ -175,7 +175,7 @@ class DeliberatePolicy:
     candidates, M futures and depth D. A `Policy`: `select(obs) -> int`, deterministic."""
 
     def __init__(self, base, k: int, m: int, d: int, sampler: ItemSampler | None = None, seed: int = 0,
-                 confident: float = 1.0):
+                 confident: float = 1.0, switch_z: float = 0.0):
         if not (hasattr(base, "infer") and hasattr(base, "normalization") and hasattr(base, "logits")):
             raise InputError(f"deliberation needs a learned policy with a critic (gopt); "
                              f"'{getattr(base, 'name', base)}' has none")
@@ -186,6 +186,11 @@ class DeliberatePolicy:
         self.base = base
         self.sampler = sampler
         self.seed = int(seed)
+        if not (math.isfinite(switch_z) and switch_z >= 0):
+            raise InputError(f"switch_z must be a finite number >= 0, got {switch_z}")
+        # 0: the best mean wins (ties: higher logit). z > 0: a candidate other than the greedy one
+        # (index 0) only where its paired mean advantage over it exceeds z standard errors.
+        self.switch_z = float(switch_z)
         self.name = f"{base.name}+mc{self.budget}"
         self.checkpoint_sha256 = getattr(base, "checkpoint_sha256", "")  # the weights it deliberates with
 
@@ -225,9 +230,15 @@ class DeliberatePolicy:
 
     def evaluate(self, obs: Observation) -> tuple[np.ndarray, np.ndarray]:
         """(candidate actions (C,), mean rollout score of each (C,)), C <= K."""
+        cands, scores = self.evaluate_futures(obs)
+        return cands, scores.mean(1)
+
+    def evaluate_futures(self, obs: Observation) -> tuple[np.ndarray, np.ndarray]:
+        """(candidate actions (C,), rollout score of each candidate in each future (C, M));
+        with one candidate (C = 1) the scores are (1, 0): nothing was rolled out."""
         cands = self.candidates(obs)
         if len(cands) <= 1:
-            return cands, np.zeros(len(cands))
+            return cands, np.zeros((len(cands), 0))
         futures = self.futures(obs)
         C, M, D = len(cands), self.m, self.d
         L, W, H = obs.bin_size
@@ -262,7 +273,7 @@ class DeliberatePolicy:
                     local = logits.flatten(1).argmax(1).numpy()
                     _act(hms, chunk, local, logits.shape[2], items, ems, masks, rest_z, vol)
         score = vol / float(L * W * H) + value
-        return cands, score.reshape(C, M).mean(1)
+        return cands, score.reshape(C, M)
 
     def _forward(self, rows, items, ems, n_ems, masks, ems_scale, item_scale):
         n = min(-(-max(int(n_ems[rows].max()), 1) // PAD_MULTIPLE) * PAD_MULTIPLE, ems.shape[1])
@@ -275,13 +286,36 @@ class DeliberatePolicy:
         return self.base.infer(e, ems_mask, it, am)
 
     def select(self, obs: Observation) -> int:
-        cands, scores = self.evaluate(obs)
-        return int(cands[int(np.argmax(scores))])
+        cands, per_future = self.evaluate_futures(obs)
+        if len(cands) <= 1:
+            return int(cands[0])
+        means = per_future.mean(1)
+        if self.switch_z == 0.0:
+            return int(cands[int(np.argmax(means))])  # the best mean; ties to the higher logit
+        return int(cands[switch_choice(per_future, self.switch_z)])
 
 
-def deliberate(base, budget=DEFAULT_BUDGET, item_types=None, seed: int = 0, probabilities=None) -> DeliberatePolicy:
+def switch_choice(per_future: np.ndarray, z: float) -> int:
+    """Index into the candidates (C, M scores, row 0 the greedy action): the best mean among
+    those whose paired mean advantage over row 0 exceeds z standard errors (std of the
+    per-future differences, ddof 1, / sqrt(M)); 0 where none does."""
+    C, M = per_future.shape
+    if C <= 1 or M < 2:
+        return 0
+    diff = per_future[1:] - per_future[0]
+    adv = diff.mean(1)
+    se = diff.std(1, ddof=1) / math.sqrt(M)
+    passing = np.flatnonzero(adv > z * se) + 1
+    if len(passing) == 0:
+        return 0
+    means = per_future.mean(1)
+    return int(passing[int(np.argmax(means[passing]))])
+
+
+def deliberate(base, budget=DEFAULT_BUDGET, item_types=None, seed: int = 0, probabilities=None,
+               switch_z: float = 0.0) -> DeliberatePolicy:
     """`base` wrapped with a budget ("K,M,D" or (K, M, D)); futures drawn from `item_types`
     with `probabilities` (None: uniformly; no types: the RS types scaled to the bin)."""
     k, m, d, confident = parse_budget(budget)
     sampler = None if item_types is None else ItemTypeSampler(item_types, probabilities)
-    return DeliberatePolicy(base, k, m, d, sampler, seed, confident)
+    return DeliberatePolicy(base, k, m, d, sampler, seed, confident, switch_z)

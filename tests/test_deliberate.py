@@ -9,7 +9,7 @@ import torch
 from cli_helpers import cli_rejection
 
 from policy.dataset import sample_rs_dataset
-from policy.deliberate import DEFAULT_BUDGET, DeliberatePolicy, ItemTypeSampler, parse_budget
+from policy.deliberate import DEFAULT_BUDGET, DeliberatePolicy, ItemTypeSampler, parse_budget, switch_choice
 from policy.env import apply_action
 from policy.errors import InputError
 from policy.evaluate import pack_instance
@@ -213,3 +213,19 @@ def test_a_confident_policys_choice_stands_undeliberated(base):
         else:
             assert (cands == always.candidates(obs)).all() and gated.select(obs) == always.select(obs)
     assert seen == {True, False}, "the sequence should meet both kinds of state"
+
+
+def test_the_switch_rule_leaves_greedy_only_for_a_clear_advantage():
+    # rows: candidates (row 0 greedy), columns: the same 4 futures
+    scores = np.array([[1.0, 2.0, 3.0, 4.0],
+                       [1.1, 2.1, 3.1, 4.1],    # +0.1 in every future: no spread, clearly better
+                       [3.0, 0.0, 5.0, 2.5]])   # +0.125 on average, but spread over -2..+2
+    assert switch_choice(scores, 0.0) == 2  # z = 0: the best mean
+    assert switch_choice(scores, 1.0) == 1  # z = 1: only row 1 passes
+    assert switch_choice(scores[[0, 2]], 1.0) == 0  # nothing passes: greedy
+    assert switch_choice(scores[:1], 1.0) == 0
+
+
+def test_a_bad_switch_rule_is_an_input_error(base):
+    with pytest.raises(InputError, match="switch_z"):
+        DeliberatePolicy(base, 4, 16, 5, switch_z=-1.0)
