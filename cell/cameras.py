@@ -90,7 +90,7 @@ class CameraRenderer:
         r.enable_segmentation_rendering()
         seg = r.render()
         r.disable_segmentation_rendering()
-        return (seg[..., 1] == mujoco.mjtObj.mjOBJ_GEOM) & np.isin(seg[..., 0], geoms)
+        return (seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)) & np.isin(seg[..., 0], geoms)
 
     def close(self) -> None:
         for r in self._renderers.values():
