@@ -9,6 +9,7 @@ reported missing (0), as a real sensor reports out-of-range pixels.
 
 from __future__ import annotations
 
+import cv2
 import mujoco
 import numpy as np
 
@@ -81,16 +82,21 @@ class CameraRenderer:
             name=camera,
         )
 
-    def silhouette(self, data: mujoco.MjData, camera: str, width: int, height: int, geoms: np.ndarray) -> np.ndarray:
-        """(height, width) bool: the pixels where one of `geoms` is the nearest surface. The
-        robot's self-filter: it knows its joints and its own model, so it knows where in a
-        frame it sees itself (what it hides there stays unseen)."""
+    def silhouette(self, data: mujoco.MjData, camera: str, width: int, height: int, geoms: np.ndarray,
+                   pad_px: int = 0) -> np.ndarray:
+        """(height, width) bool: the pixels where one of `geoms` is the nearest surface, widened
+        by `pad_px`. The robot's self-filter: it knows its joints and its own model, so it
+        knows where in a frame it sees itself (what it hides there stays unseen); a
+        self-filter pads its model, as the silhouette's edge pixels mix it with what is behind."""
         r = self._renderer(width, height)
         r.update_scene(data, camera=camera_id(self.model, camera), scene_option=self._option)
         r.enable_segmentation_rendering()
         seg = r.render()
         r.disable_segmentation_rendering()
-        return (seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)) & np.isin(seg[..., 0], geoms)
+        own = (seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)) & np.isin(seg[..., 0], geoms)
+        if not pad_px:
+            return own
+        return cv2.dilate(own.astype(np.uint8), np.ones((2 * pad_px + 1, 2 * pad_px + 1), np.uint8)).astype(bool)
 
     def close(self) -> None:
         for r in self._renderers.values():

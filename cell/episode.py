@@ -24,7 +24,6 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Callable
 
-import cv2
 import numpy as np
 from tqdm import tqdm
 
@@ -166,10 +165,8 @@ class Episode:
         frame = expose(lambda: self.noise.frame(scene), cams.exposure_target_noise_m, cams.max_exposures)
         if not self_filter:
             return frame
-        own = self.cameras.silhouette(self.cell.data, camera, c.width, c.height, self.cell.robot_geoms)
-        pad = self.perception.carry.self_padding_px
-        if pad:  # a self-filter pads the robot's model: the silhouette's edge pixels mix it with what is behind
-            own = cv2.dilate(own.astype(np.uint8), np.ones((2 * pad + 1, 2 * pad + 1), np.uint8)).astype(bool)
+        own = self.cameras.silhouette(self.cell.data, camera, c.width, c.height, self.cell.robot_geoms,
+                                      self.perception.carry.self_padding_px)
         return replace(frame, depth=np.where(own, 0.0, frame.depth).astype(frame.depth.dtype))
 
     def look_after_lift(self, before: DepthFrame, face: TopFace) -> str:

@@ -48,7 +48,7 @@ from cell.robot.motion import ArmIK, IKFailure, TcpPose, Trajectory, time_scale
 from cell.robot.force_torque import WristSensor
 from cell.robot.payload import Payload, nominal_payload
 from cell.scene.catalog import BoxSpec
-from cell.scene.pile import PileDropper, pile_boxes
+from cell.scene.pile import PileDropper, box_top, pile_boxes
 from cell.scene.compose import SceneNames, compile_model, compose, robot_geoms
 from cell.robot.suction import Suction
 from policy.errors import InputError
@@ -864,7 +864,7 @@ class Cell:
         pile (the settled pile's true top here, the cell's layout; `set_pile_top` follows the
         pile as the overhead camera measures it)."""
         d = self.data
-        corners = [d.xpos[b][2] + np.abs(d.xmat[b].reshape(3, 3)[2]) @ self.model.geom_size[g] for b, g in zip(self.box_bodies, self.box_geoms)]
+        corners = [box_top(self.model, d, b, g) for b, g in zip(self.box_bodies, self.box_geoms)]
         station = self.config.cameras.station.pos[2] + self.config.motion.station_box_gap + self.catalog.max_edge
         return {"source": self._above("source", max(corners)), "packing": self._above("packing", 0.0), "station": float(station)}
 

@@ -38,6 +38,11 @@ def pile_boxes(rng: np.random.Generator, config: CellConfig, catalog: Catalog,
             for b in boxes]
 
 
+def box_top(model: mujoco.MjModel, data: mujoco.MjData, body: int, geom: int) -> float:
+    """World height of the highest corner of box `geom` on `body`."""
+    return float(data.xpos[body][2] + np.abs(data.xmat[body].reshape(3, 3)[2]) @ model.geom_size[geom])
+
+
 def random_quat(rng: np.random.Generator) -> np.ndarray:
     """A uniformly random rotation (Shoemake)."""
     u1, u2, u3 = rng.random(3)
@@ -79,9 +84,8 @@ class PileDropper:
 
     def towers(self, i: int) -> bool:
         """Whether box i's top stands more than `pile.max_above_rim` over the bin's rim."""
-        b, g = self.bodies[i], self.model.body_geomadr[self.bodies[i]]
-        top = self.data.xpos[b][2] + np.abs(self.data.xmat[b].reshape(3, 3)[2]) @ self.model.geom_size[g]
-        return bool(top > self.floor_z + self.inner[2] + self.config.pile.max_above_rim)
+        top = box_top(self.model, self.data, self.bodies[i], self.model.body_geomadr[self.bodies[i]])
+        return top > self.floor_z + self.inner[2] + self.config.pile.max_above_rim
 
     def _drop_wave(self, wave: list[int], dropped: list[int], rng: np.random.Generator) -> None:
         # 2 x 2 cells over the bin, second row higher so neighbours never overlap at spawn
