@@ -79,8 +79,6 @@ def main() -> None:
           f"{greedy.decision_ms_mean:>9.2f}", flush=True)
     for budget, z in [(b, z) for b in budgets for z in args.switch_z]:
         policy = deliberate(base, budget, data.item_types, args.seed, switch_z=z)
-        if z:
-            policy.name += f",z{z:g}"
         t0 = time.perf_counter()
         result = evaluate(policy, data, progress=args.progress)
         seconds = time.perf_counter() - t0

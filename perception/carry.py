@@ -11,8 +11,8 @@ over the bin (and a band beyond its walls, where a box dragged onto the rim show
 of cells outside the held box's region that rose by more than `rise_m` to over the picked
 face's old top, or one that stands above the cup inside that region, came along. The robot's
 own pixels are missing in the second frame (its self-filter: it knows its joints and its
-model); the held box's region is the picked face's points widened by `margin_m` and by how
-far turning a tilted face upright moves its rim. Cells seen in only one of the frames say
+model); the held box's region is the picked face's points widened by `margin_m`, by the side
+a tilted box shows from above, and by how far turning a tilted face upright moves its rim. Cells seen in only one of the frames say
 nothing. Both frames carry the same calibration error, so their difference does not.
 """
 
@@ -25,7 +25,7 @@ import numpy as np
 
 from perception.camera import DepthFrame, depth_to_points
 from perception.heightmap import BinGrid
-from perception.picking import TopFace
+from perception.picking import TopFace, raster_cells, raster_mask
 from policy.bounds import check_fields, within
 
 
@@ -57,8 +57,7 @@ def _mean_heights(frame: DepthFrame, grid: BinGrid, lo: np.ndarray, shape: tuple
     pts = depth_to_points(frame.depth, frame.intrinsics, frame.pose).reshape(-1, 3)
     pts = pts[np.isfinite(pts).all(axis=1)]
     local = (pts - grid.pose.t) @ grid.pose.R
-    ij = np.floor((local[:, :2] - lo) / cell).astype(int)
-    ok = (ij[:, 0] >= 0) & (ij[:, 0] < shape[0]) & (ij[:, 1] >= 0) & (ij[:, 1] < shape[1])
+    ij, ok = raster_cells(local[:, :2], lo, shape, cell)
     flat = np.ravel_multi_index((ij[ok, 0], ij[ok, 1]), shape)
     total = np.bincount(flat, weights=local[ok, 2], minlength=shape[0] * shape[1])
     count = np.bincount(flat, minlength=shape[0] * shape[1])
@@ -72,13 +71,9 @@ def held_region(face: TopFace, lo: np.ndarray, shape: tuple[int, int], cell: flo
     face's points, plus what a tilted box adds seen from above: its side (as tall as
     `max_edge`, the catalog's longest, at most: its height is measured only at the station),
     and its face turned upright (a face tilted t is cos t of its size seen from above)."""
-    occ = np.zeros(shape, np.uint8)
-    ij = np.floor((face.points[:, :2] - lo) / cell).astype(int)
-    ok = (ij[:, 0] >= 0) & (ij[:, 0] < shape[0]) & (ij[:, 1] >= 0) & (ij[:, 1] < shape[1])
-    occ[ij[ok, 0], ij[ok, 1]] = 1
     tilt = np.radians(face.tilt_deg)
     reach = margin + max_edge * np.sin(tilt) + max(face.length, face.width) * (1.0 / np.cos(tilt) - 1.0)
-    away = cv2.distanceTransform(1 - occ, cv2.DIST_L2, 5) * cell
+    away = cv2.distanceTransform(1 - raster_mask(face.points[:, :2], lo, shape, cell), cv2.DIST_L2, 5) * cell
     return away <= reach
 
 

@@ -241,14 +241,25 @@ def detect_top_faces(frame: DepthFrame, grid: BinGrid, cfg: PickConfig = PickCon
     return faces, seen
 
 
-def _occupied(xy: np.ndarray, origin: np.ndarray, shape: tuple[int, int], cell: float) -> np.ndarray:
-    """uint8 raster (cells of `cell` m from `origin`) of the cells holding any of the points
-    `xy`, small holes from missing pixels closed; the border cells are left empty."""
-    occ = np.zeros(shape, dtype=np.uint8)
+def raster_cells(xy: np.ndarray, origin: np.ndarray, shape: tuple[int, int], cell: float) -> tuple[np.ndarray, np.ndarray]:
+    """(indices (N, 2), inside (N,)): the cell of a raster of `cell` m from `origin` each of
+    the points `xy` (N, 2) falls in, and whether that cell lies within `shape`."""
     ij = np.floor((xy - origin) / cell).astype(int)
-    ok = (ij[:, 0] >= 0) & (ij[:, 0] < shape[0]) & (ij[:, 1] >= 0) & (ij[:, 1] < shape[1])
+    return ij, (ij[:, 0] >= 0) & (ij[:, 0] < shape[0]) & (ij[:, 1] >= 0) & (ij[:, 1] < shape[1])
+
+
+def raster_mask(xy: np.ndarray, origin: np.ndarray, shape: tuple[int, int], cell: float) -> np.ndarray:
+    """uint8 raster (`raster_cells`) of the cells holding any of the points `xy`."""
+    occ = np.zeros(shape, dtype=np.uint8)
+    ij, ok = raster_cells(xy, origin, shape, cell)
     occ[ij[ok, 0], ij[ok, 1]] = 1
-    occ = cv2.morphologyEx(occ, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
+    return occ
+
+
+def _occupied(xy: np.ndarray, origin: np.ndarray, shape: tuple[int, int], cell: float) -> np.ndarray:
+    """`raster_mask` of the points `xy` with small holes from missing pixels closed; the
+    border cells are left empty."""
+    occ = cv2.morphologyEx(raster_mask(xy, origin, shape, cell), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
     occ[[0, -1], :] = 0
     occ[:, [0, -1]] = 0
     return occ

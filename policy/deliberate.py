@@ -191,7 +191,7 @@ class DeliberatePolicy:
         # 0: the best mean wins (ties: higher logit). z > 0: a candidate other than the greedy one
         # (index 0) only where its paired mean advantage over it exceeds z standard errors.
         self.switch_z = float(switch_z)
-        self.name = f"{base.name}+mc{self.budget}"
+        self.name = f"{base.name}+mc{self.budget}" + (f",z{self.switch_z:g}" if self.switch_z else "")
         self.checkpoint_sha256 = getattr(base, "checkpoint_sha256", "")  # the weights it deliberates with
 
     # -- pieces the tests hold to a one-by-one loop
@@ -289,9 +289,8 @@ class DeliberatePolicy:
         cands, per_future = self.evaluate_futures(obs)
         if len(cands) <= 1:
             return int(cands[0])
-        means = per_future.mean(1)
         if self.switch_z == 0.0:
-            return int(cands[int(np.argmax(means))])  # the best mean; ties to the higher logit
+            return int(cands[int(np.argmax(per_future.mean(1)))])  # the best mean; ties to the higher logit
         return int(cands[switch_choice(per_future, self.switch_z)])
 
 
