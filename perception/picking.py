@@ -282,14 +282,31 @@ def _off_walls(xy: np.ndarray, grid: BinGrid, margin: float) -> np.ndarray:
     return (xy[:, 0] > margin) & (xy[:, 0] < L - margin) & (xy[:, 1] > margin) & (xy[:, 1] < W - margin)
 
 
-def _higher_points(face: TopFace, seen: np.ndarray, lo: np.ndarray, size: np.ndarray, cfg: PickConfig) -> np.ndarray:
+class PointsByX:
+    """Points (N, 3) sorted by x once, so those over a box of the bin floor are found by
+    bisection: a pick tests each of some 40 faces twice against the frame's ~100k points."""
+
+    def __init__(self, points: np.ndarray):
+        self.points = points
+        self.order = np.argsort(points[:, 0], kind="stable")
+        self.x = points[self.order, 0]
+
+    def within(self, lo: np.ndarray, size: np.ndarray) -> np.ndarray:
+        """The points over [lo, lo + size), in their given order."""
+        hi = lo + size
+        first, end = np.searchsorted(self.x, [lo[0], hi[0]], side="left")
+        near = self.points[np.sort(self.order[first:end])]
+        return near[np.all((near[:, :2] >= lo) & (near[:, :2] < hi), axis=1)]
+
+
+def _higher_points(face: TopFace, seen: PointsByX, lo: np.ndarray, size: np.ndarray, cfg: PickConfig) -> np.ndarray:
     """The seen points over the box [lo, lo + size) of the bin floor that stand above the face's
     own plane (a tilted face rises across the cup itself) beyond the depth noise seen on it."""
-    near = seen[np.all((seen[:, :2] >= lo) & (seen[:, :2] < lo + size), axis=1)]
+    near = seen.within(lo, size)
     return near[near[:, 2] - face.plane_z(near[:, :2]) > cfg.head_clearance_m + 3.0 * face.spread_m]
 
 
-def _against_higher(face: TopFace, grid: BinGrid, points: np.ndarray, cfg: PickConfig) -> bool:
+def _against_higher(face: TopFace, grid: BinGrid, points: PointsByX, cfg: PickConfig) -> bool:
     """Whether any of `points` higher than the face touches its edge (within `touch_m`,
     inside the bin): a box lying across it, or a taller neighbour; from above they look
     alike, and only the first rides up with the face, so a face with neither goes first."""
@@ -304,7 +321,7 @@ def _against_higher(face: TopFace, grid: BinGrid, points: np.ndarray, cfg: PickC
     return int(near[ij[:, 0], ij[:, 1]].sum()) >= cfg.touch_min_points
 
 
-def _suction_point(face: TopFace, grid: BinGrid, seen: np.ndarray, cfg: PickConfig,
+def _suction_point(face: TopFace, grid: BinGrid, seen: PointsByX, cfg: PickConfig,
                    reachable: Callable[[np.ndarray], bool] | None,
                    avoid: Callable[[np.ndarray], bool] | None) -> tuple[np.ndarray | None, str]:
     """The valid suction point nearest the face's centroid (bin frame), or why there is none:
@@ -358,7 +375,8 @@ def choose_pick(frame: DepthFrame, grid: BinGrid, cfg: PickConfig = PickConfig()
     if not faces:
         return PickResult(False, "no box top faces in the source bin")
     left = [f for f in faces if avoid is not None and avoid(grid.pose.apply(f.center))]
-    left_points = np.concatenate([f.points for f in left]) if left else np.zeros((0, 3))
+    left_points = PointsByX(np.concatenate([f.points for f in left]) if left else np.zeros((0, 3)))
+    seen = PointsByX(seen)
     # 0: nothing higher against the face's edge; 1: something; 2: a face left for later
     rank = [2 if _against_higher(f, grid, left_points, cfg) else int(_against_higher(f, grid, seen, cfg))
             for f in faces]

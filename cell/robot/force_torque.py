@@ -139,7 +139,7 @@ class WristSensor:
         the tool and `payload`: contacts, and whatever the told payload got wrong. Sensor frame."""
         wrench = self.reading() - self._expected(payload)
         force = -wrench[:3]  # the arm's wrench on the tool balances what acts on it
-        moment = -wrench[3:] - np.cross(self.cup, force)
+        moment = -wrench[3:] - _cross(self.cup, force)
         return force, moment
 
     def push(self, payload: Payload | None) -> float:
@@ -161,5 +161,11 @@ class WristSensor:
         for body in (self.tool, payload):
             if body is not None and body.mass > 0:
                 weight = body.mass * gravity
-                wrench -= np.concatenate([weight, np.cross(self.cup + body.com, weight)])
+                wrench -= np.concatenate([weight, _cross(self.cup + body.com, weight)])
         return wrench
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b of two 3-vectors, the same bits as `np.cross` at a tenth of its cost (it runs
+    twice a physics step)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
