@@ -45,6 +45,7 @@ from perception.heightmap import BinGrid, build_heightmap, close_gaps
 from perception.measure import BoxMeasurement, measure_box
 from perception.noise import SensorNoise, noise_profile
 from perception.picking import TopFace, choose_pick, pile_top
+from perception.tool_path import SeenSurface, tube_meets
 from perception.station_check import StationCorrection, lip_centre
 from perception.temporal import expose
 from policy.observation import Observation, Placement, build_observation, decode_action
@@ -169,12 +170,34 @@ class Episode:
                                       self.perception.carry.self_padding_px)
         return replace(frame, depth=np.where(own, 0.0, frame.depth).astype(frame.depth.dtype))
 
-    def look_after_lift(self, before: DepthFrame, face: TopFace) -> str:
+    def look_after_lift(self, before: DepthFrame, face: TopFace, moved: np.ndarray) -> str:
         """The look down after a lift: what rose with the box in the cup since `before`, the
-        look its `face` was picked on ("" for nothing)."""
+        look its `face` was picked on ("" for nothing); the cup has moved it `moved` (world)
+        sideways since its first look."""
         cup_z = float(self.cell.tcp_pose()[0][2] - self.source_grid.pose.t[2])  # from the joints
         return came_along(before, self.look("source", self_filter=True), self.source_grid, face, cup_z,
-                          self.cell.catalog.max_edge, self.perception.carry).reason
+                          self.cell.catalog.max_edge, self.perception.carry,
+                          moved=self.source_grid.pose.R.T @ moved).reason
+
+    def tube_clear(self, frame: DepthFrame, cup: np.ndarray) -> Callable[[np.ndarray], bool] | None:
+        """Whether the tool's tube, its cup at `cup` (world) along an axis (world, from the cup
+        up), stays out of the pile `frame` saw; None with the check off."""
+        cfg = self.perception.tool_path
+        if not cfg.check:
+            return None
+        surface, tube = SeenSurface(frame, self.source_grid, cfg.cell_m), self.cell.tube()
+        return lambda axis: tube_meets(surface, cup, axis, tube, cfg) < cfg.min_points
+
+    def look_again_at(self, cup: np.ndarray, higher_at: np.ndarray | None) -> np.ndarray | None:
+        """Where (world xy) to hold a box picked at `cup` for a second look, with something
+        higher against its face at `higher_at`: `again_offset_m` from the source camera's
+        nadir, on the side away from it; None for no second look."""
+        carry = self.perception.carry
+        if higher_at is None or not carry.look_again:
+            return None
+        side = np.asarray(higher_at[:2]) - np.asarray(cup[:2])
+        nadir = np.asarray(self.cell_config.cameras.source.pos[:2], dtype=float)
+        return nadir - carry.again_offset_m * side / max(float(np.linalg.norm(side)), 1e-9)
 
     def look_into_packing_bin(self) -> list[DepthFrame]:
         """A frame from each packing-bin camera (`cameras.packing_views`), fused by the heightmap."""
@@ -244,16 +267,19 @@ class Episode:
                 return None, None, "source_empty" if not result.faces else f"unpickable: {result.reason}"
             target, err = result.target, self.noise.pick()
             point = target.position + [err.dx, err.dy, 0.0]
-            axis = self.cell.approach(point, target.yaw + err.dyaw, -target.approach)
+            axis = self.cell.approach(point, target.yaw + err.dyaw, -target.approach, clear=self.tube_clear(frame, point))
             whole_face = RETRY_DISTANCE_M + max(target.face.length, target.face.width) / 2
             if axis is None:
                 failed.append((target.position, whole_face))  # a tilted face whose normal the wrist cannot follow
                 self.later.append((target.position, whole_face))
                 why = f"the arm cannot approach the face at {np.round(point, 3).tolist()} close enough to its normal"
+                if self.perception.tool_path.check and self.cell.approach(point, target.yaw + err.dyaw, -target.approach) is not None:
+                    why += " without its tool meeting the pile seen"
                 self.attempts.append({"kind": "approach", "detail": why})
                 continue
             outcome = self.cell.pick(-1, point, target.yaw + err.dyaw, normal=axis,
-                                     look=functools.partial(self.look_after_lift, frame, target.face))
+                                     look=functools.partial(self.look_after_lift, frame, target.face),
+                                     look_again_at=self.look_again_at(point, target.higher_at))
             if outcome.ok:
                 self.pick_load = {"pull_n": round(outcome.max_pull, 3), "moment_nm": round(outcome.max_moment, 3)}
                 self.later = [(p, r) for p, r in self.later if np.linalg.norm(target.position[:2] - p[:2]) > r]

@@ -13,6 +13,7 @@ from perception.carry import CarryConfig
 from perception.heightmap import HeightmapConfig
 from perception.measure import MeasureConfig
 from perception.picking import PickConfig
+from perception.tool_path import ToolPathConfig
 
 
 @dataclass(frozen=True)
@@ -21,3 +22,4 @@ class PerceptionConfig:
     picking: PickConfig = field(default_factory=PickConfig)  # pick detection in the source bin
     measure: MeasureConfig = field(default_factory=MeasureConfig)  # in-hand box at the station
     carry: CarryConfig = field(default_factory=CarryConfig)  # the look after the lift: did anything come along
+    tool_path: ToolPathConfig = field(default_factory=ToolPathConfig)  # the tool's tube clear of the pile seen, on a tilted approach

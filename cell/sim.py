@@ -51,6 +51,7 @@ from cell.scene.catalog import BoxSpec
 from cell.scene.pile import PileDropper, box_top, pile_boxes
 from cell.scene.compose import SceneNames, compile_model, compose, robot_geoms
 from cell.robot.suction import Suction
+from perception.tool_path import Tube
 from policy.errors import InputError
 
 REST_SPEED = 0.001  # m/s: a box is at rest below this
@@ -378,11 +379,14 @@ class Cell:
 
     # ------------------------------------------------------------------ actions
     def pick(self, box: int, point: np.ndarray, yaw: float, normal: np.ndarray | None = None,
-             look: Callable[[], str] | None = None) -> PickOutcome:
+             look: Callable[[np.ndarray], str] | None = None, look_again_at: np.ndarray | None = None) -> PickOutcome:
         """Suction pick at `point` on the box's top face, tool yaw `yaw`, approaching along the
         face `normal` (default straight down; a tilted face is approached square-on). `look`,
         called with the box lifted clear of where it lay and the arm still, says what came
-        along with it ("" for nothing); anything puts the box back ("carried")."""
+        along with it ("" for nothing), given how far the cup has moved the box sideways since
+        the first look (world, m); anything puts the box back ("carried"). With `look_again_at`
+        (world xy), a box the first look passed is looked at once more, held still there at
+        the transfer height."""
         t0, mc = self.data.time, self.config.motion
         point = np.asarray(point, dtype=float)
         if self.suction.held is not None:
@@ -419,7 +423,7 @@ class Cell:
         # pad's contact load rings for ~40 ms here, at up to 6 N m, none of it a real peel)
         self._hold(mc.attach_dwell, None)
         mon = _Monitor()
-        failure = self._lift_out(point, up, yaw, mon, look)
+        failure = self._lift_out(point, up, yaw, mon, look, look_again_at)
         detail = f"requested box {box}, sealed box {seal.box}" if 0 <= box != seal.box else ""
         load = (mon.max_pull, mon.max_moment)
         if mon.dropped:
@@ -430,7 +434,8 @@ class Cell:
         return PickOutcome(True, seal.box, None, detail, self.data.time - t0, *load)
 
     def _lift_out(self, point: np.ndarray, up: np.ndarray, yaw: float, mon: _Monitor,
-                  look: Callable[[], str] | None = None) -> tuple[str, str] | None:
+                  look: Callable[[np.ndarray], str] | None = None,
+                  look_again_at: np.ndarray | None = None) -> tuple[str, str] | None:
         """Take a sealed box out of the pile: slowly (`unstick_speed`) straight out along the
         face normal (a nested box slides out of its neighbours instead of levering them),
         then up at `lift_speed` until its bottom is above where its top was (its height
@@ -440,8 +445,9 @@ class Cell:
         The lift is guarded by the cup's load as the wrist force-torque sensor reads it: a
         box wedged in the pile that loads the cup past `lift_abort_load` of its rating is
         put back down and let go ("stuck"), before the seal would break; so is one that
-        `look`, from the still arm over the pile once the box is clear, sees carrying
-        something ("carried"). Returns (failure kind, detail) or None; a drop is left in `mon`."""
+        `look`, from the still arm over the pile once the box is clear (and from over
+        `look_again_at`), sees carrying something ("carried"). Returns (failure
+        kind, detail) or None; a drop is left in `mon`."""
         mc = self.config.motion
         start = self._current_pose()
         unstuck, clear = self._lift_poses(start.pos, up, yaw)
@@ -471,7 +477,14 @@ class Cell:
         turn = float(np.arccos(np.clip(start.axis @ clear.axis, -1.0, 1.0)))
         rise = float(np.linalg.norm(clear.pos - unstuck.pos))
         rise_speed = min(mc.lift_speed, rise * mc.lift_turn_speed / turn) if turn > 1e-6 else mc.lift_speed
-        failure, carried = None, ""
+        failure, carried, first_look = None, "", []
+
+        def look_still(where: TcpPose) -> str:  # the camera's exposures of the still arm
+            self._wait_in_position(where, mon)
+            self._hold(mc.look_dwell, mon)
+            first_look[:] = first_look or [self._current_pose().pos]
+            return look(self._current_pose().pos - first_look[0]) if self.suction.held is not None else ""
+
         # guarded while the box can still be caught in the pile; the fast move once it is clear
         # is not: the tool's inertia there reads as up to 1.8 N m at the cup
         for a, b, speed, stop in ((start, unstuck, mc.unstick_speed, overloaded), (unstuck, clear, rise_speed, overloaded),
@@ -480,11 +493,17 @@ class Cell:
             if failure or loads or mon.dropped:
                 break
             if b is clear and look is not None:
-                self._wait_in_position(clear, mon)
-                self._hold(mc.look_dwell, mon)  # the camera's exposures of the still arm
-                carried = look() if self.suction.held is not None else ""
+                carried = look_still(clear)
                 if carried:
                     break
+        shown = look is not None and look_again_at is not None and not (failure or loads or carried or mon.dropped)
+        if shown:
+            again = TcpPose(np.array([*self._over_source(look_again_at), lifted.pos[2]]), yaw)
+            failure = self._line(lifted, again, mc.max_tcp_speed, monitor=mon)
+            if not (failure or mon.dropped):
+                carried = look_still(again)
+            if (failure or carried) and not mon.dropped:  # back over where the box came from
+                self._line(self._current_pose(), lifted, mc.max_tcp_speed, monitor=_Monitor())
         if (loads or failure or carried) and not mon.dropped:
             box = self.suction.held
             # a box stuck in the pile or one the arm cannot lift along this path goes back where
@@ -497,7 +516,7 @@ class Cell:
             if failure:
                 return "ik", f"lifting box {box}: {failure}; put back"
             if carried:
-                return "carried", f"box {box} lifted: {carried}; put back"
+                return "carried", f"box {box} lifted{' and held up again' if shown else ''}: {carried}; put back"
             return "stuck", f"box {box} loaded the cup with {loads[0][0]:.0f} N, {loads[0][1]:.2f} N m lifting it; put back"
         return None
 
@@ -529,6 +548,11 @@ class Cell:
         lo = np.array(b.center_xy) - np.array(b.inner_size[:2]) / 2
         return lo, lo + np.array(b.inner_size[:2])
 
+    def _over_source(self, xy: np.ndarray) -> np.ndarray:
+        """`xy` (world, plan view) moved into the source bin's interior, if outside it."""
+        lo, hi = self._source_interior()
+        return np.clip(np.asarray(xy, dtype=float), lo, hi)
+
     def _away_from_walls(self, point: np.ndarray, normal: np.ndarray) -> np.ndarray:
         """The face normal without the horizontal part that points into a source-bin wall
         closer than the largest box: a box leaning on a wall is tilted towards it, and
@@ -555,20 +579,30 @@ class Cell:
                 return False
         return True
 
-    def approach(self, point: np.ndarray, yaw: float, normal: np.ndarray) -> np.ndarray | None:
+    def approach(self, point: np.ndarray, yaw: float, normal: np.ndarray,
+                 clear: Callable[[np.ndarray], bool] | None = None) -> np.ndarray | None:
         """A cup axis the arm can follow to pick at `point`: the face `normal`, else the
         normal turned towards vertical by up to `APPROACH_TILT_TOLERANCE_DEG` (less than the
-        angle the cup seals at: the bellows takes up the rest); None if none is reachable.
-        A face tilted towards a wall often cannot be approached square-on by the wrist."""
+        angle the cup seals at: the bellows takes up the rest); None if none is reachable
+        (and `clear(axis)`, where given). A face tilted towards a wall often cannot be
+        approached square-on by the wrist."""
         normal = np.asarray(normal, dtype=float) / np.linalg.norm(normal)
         tilt = float(np.arccos(np.clip(normal[2], -1.0, 1.0)))
         for turn in np.deg2rad(np.arange(0.0, APPROACH_TILT_TOLERANCE_DEG + 1e-9, APPROACH_TILT_STEP_DEG)):
             if turn > tilt + 1e-9:
                 break
             axis = _tilt_towards_vertical(normal, tilt, turn)
-            if self.can_reach(point, yaw, axis):
+            if (clear is None or clear(axis)) and self.can_reach(point, yaw, axis):
                 return axis
         return None
+
+    def tube(self) -> Tube:
+        """The tool's tube as the model has it, measured from the cup's face along the tool axis."""
+        m = self.model
+        g = m.geom(self.names.tube_geom).id
+        tcp = float(m.site_pos[self.tcp_site][2])  # the tool frame's z runs from the flange to the cup
+        centre, half = float(m.geom_pos[g][2]), float(m.geom_size[g][1])
+        return Tube(radius=float(m.geom_size[g][0]), near=tcp - (centre + half), far=tcp - (centre - half))
 
     @property
     def held(self) -> int | None:

@@ -23,9 +23,9 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from perception.camera import DepthFrame, depth_to_points
+from perception.camera import DepthFrame
 from perception.heightmap import BinGrid
-from perception.picking import TopFace, raster_cells, raster_mask
+from perception.picking import TopFace, bin_points, raster_cells, raster_mask
 from policy.bounds import check_fields, within
 
 
@@ -39,6 +39,13 @@ class CarryConfig:
     margin_m: float = within(0.03, "[0, 0.2]")  # around the picked face: the held box's own sides and rim
     beyond_walls_m: float = within(0.05, "[0, 0.5]")  # the raster reaches this far past the bin's inner walls
     self_padding_px: int = within(4, "[0, 50]")  # the robot's silhouette widened by this (its self-filter's padding)
+    # a box picked with something higher against its face is looked at again from where the
+    # arm hides least of that side: the arm's shadow in the overhead frame falls away from the
+    # camera's nadir, so the cup is held `again_offset_m` from the nadir away from that side (at
+    # the transfer height). The first look, straight over the pick, had the tool and the wrist
+    # hide a box lying across the far side (seed 21 of the 2026-12-23 run)
+    look_again: bool = True
+    again_offset_m: float = within(0.12, "[0, 0.5]")
 
     def __post_init__(self) -> None:
         check_fields(self, "perception.carry")
@@ -54,9 +61,7 @@ class CarryCheck:
 def _mean_heights(frame: DepthFrame, grid: BinGrid, lo: np.ndarray, shape: tuple[int, int], cell: float) -> np.ndarray:
     """(shape) mean height above the bin floor of the frame's points in each raster cell; NaN
     where none."""
-    pts = depth_to_points(frame.depth, frame.intrinsics, frame.pose).reshape(-1, 3)
-    pts = pts[np.isfinite(pts).all(axis=1)]
-    local = (pts - grid.pose.t) @ grid.pose.R
+    local = bin_points(frame, grid)[1]
     ij, ok = raster_cells(local[:, :2], lo, shape, cell)
     flat = np.ravel_multi_index((ij[ok, 0], ij[ok, 1]), shape)
     total = np.bincount(flat, weights=local[ok, 2], minlength=shape[0] * shape[1])
@@ -66,29 +71,31 @@ def _mean_heights(frame: DepthFrame, grid: BinGrid, lo: np.ndarray, shape: tuple
 
 
 def held_region(face: TopFace, lo: np.ndarray, shape: tuple[int, int], cell: float, margin: float,
-                max_edge: float) -> np.ndarray:
-    """(shape) bool: the raster cells the held box may show in: those within `margin` of the
-    face's points, plus what a tilted box adds seen from above: its side (as tall as
-    `max_edge`, the catalog's longest, at most: its height is measured only at the station),
-    and its face turned upright (a face tilted t is cos t of its size seen from above)."""
+                max_edge: float, moved: np.ndarray = np.zeros(2)) -> np.ndarray:
+    """(shape) bool: the raster cells the held box may show in, moved `moved` (m, bin frame)
+    sideways since it was picked: those within `margin` of the face's points, plus what a
+    tilted box adds seen from above: its side (as tall as `max_edge`, the catalog's longest,
+    at most: its height is measured only at the station), and its face turned upright (a face
+    tilted t is cos t of its size seen from above)."""
     tilt = np.radians(face.tilt_deg)
     reach = margin + max_edge * np.sin(tilt) + max(face.length, face.width) * (1.0 / np.cos(tilt) - 1.0)
-    away = cv2.distanceTransform(1 - raster_mask(face.points[:, :2], lo, shape, cell), cv2.DIST_L2, 5) * cell
+    away = cv2.distanceTransform(1 - raster_mask(face.points[:, :2] + moved, lo, shape, cell), cv2.DIST_L2, 5) * cell
     return away <= reach
 
 
 def came_along(before: DepthFrame, after: DepthFrame, grid: BinGrid, face: TopFace, cup_z: float,
-               max_edge: float, cfg: CarryConfig = CarryConfig()) -> CarryCheck:
+               max_edge: float, cfg: CarryConfig = CarryConfig(), moved: np.ndarray = np.zeros(2)) -> CarryCheck:
     """Compare the source bin seen before the pick (`before`) with the look after the lift
     (`after`, the robot's own pixels missing); `face` is the picked face (bin frame), `cup_z`
     the cup's height above the bin floor now (from the joints), `max_edge` the longest box
-    edge the cell expects."""
+    edge the cell expects, `moved` how far the cup has carried the box sideways since the
+    pick (m, bin frame x and y: from the joints)."""
     cell, pad = cfg.cell_m, cfg.beyond_walls_m
     lo = np.array([-pad, -pad])
     shape = tuple(int(v) for v in np.ceil((np.asarray(grid.inner_size[:2]) + 2 * pad) / cell))
     was, now = _mean_heights(before, grid, lo, shape, cell), _mean_heights(after, grid, lo, shape, cell)
     seen = np.isfinite(was) & np.isfinite(now)
-    held = held_region(face, lo, shape, cell, cfg.margin_m, max_edge)
+    held = held_region(face, lo, shape, cell, cfg.margin_m, max_edge, np.asarray(moved, dtype=float)[:2])
     # a neighbour that tips or slides into the gap the box left also raises cells there (over
     # what was the gap), but no higher than the pile stood: what came along stands over the
     # picked face's old top

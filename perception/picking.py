@@ -112,6 +112,10 @@ class PickTarget:
     approach: np.ndarray  # (3,) unit direction of the cup's motion onto the face (-normal)
     yaw: float  # rad, world yaw of the face's long side, in (-pi/2, pi/2]
     face: TopFace
+    # (3,) where something higher touches the face's edge (the middle of its points there): a
+    # taller neighbour, or a box lying across it that rides up with it (from above they look
+    # alike); None where nothing does
+    higher_at: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -306,19 +310,26 @@ def _higher_points(face: TopFace, seen: PointsByX, lo: np.ndarray, size: np.ndar
     return near[near[:, 2] - face.plane_z(near[:, :2]) > cfg.head_clearance_m + 3.0 * face.spread_m]
 
 
-def _against_higher(face: TopFace, grid: BinGrid, points: PointsByX, cfg: PickConfig) -> bool:
-    """Whether any of `points` higher than the face touches its edge (within `touch_m`,
-    inside the bin): a box lying across it, or a taller neighbour; from above they look
-    alike, and only the first rides up with the face, so a face with neither goes first."""
+def _touching_higher(face: TopFace, grid: BinGrid, points: PointsByX, cfg: PickConfig) -> np.ndarray:
+    """Those of `points` higher than the face that touch its edge (within `touch_m`, inside
+    the bin); none unless at least `touch_min_points` do."""
     cell = cfg.raster_m
     lo, shape = _raster_around(face, cfg.touch_m + 2 * cell, cell)
     higher = _higher_points(face, points, lo, np.array(shape) * cell, cfg)
     higher = higher[_off_walls(higher, grid, cfg.wall_clearance_m)]  # the walls' own tops and inner faces are not boxes
     if len(higher) < cfg.touch_min_points:
-        return False
+        return higher[:0]
     near = _distance(1 - _occupied(face.points[:, :2], lo, shape, cell), cell) <= cfg.touch_m
     ij = np.floor((higher[:, :2] - lo) / cell).astype(int)
-    return int(near[ij[:, 0], ij[:, 1]].sum()) >= cfg.touch_min_points
+    touching = higher[near[ij[:, 0], ij[:, 1]]]
+    return touching if len(touching) >= cfg.touch_min_points else higher[:0]
+
+
+def _against_higher(face: TopFace, grid: BinGrid, points: PointsByX, cfg: PickConfig) -> bool:
+    """Whether something higher touches the face's edge (`_touching_higher`): a box lying
+    across it, or a taller neighbour; from above they look alike, and only the first rides up
+    with the face, so a face with neither goes first."""
+    return len(_touching_higher(face, grid, points, cfg)) > 0
 
 
 def _suction_point(face: TopFace, grid: BinGrid, seen: PointsByX, cfg: PickConfig,
@@ -392,20 +403,30 @@ def choose_pick(frame: DepthFrame, grid: BinGrid, cfg: PickConfig = PickConfig()
         else:
             point, rejected[k] = _suction_point(face, grid, seen, cfg, reachable, avoid)
             if point is not None:
-                target, chosen = _target(face, point, grid), k
+                touching = _touching_higher(face, grid, left_points if rank[k] == 2 else seen, cfg)
+                target, chosen = _target(face, point, grid, touching), k
     checked = [replace(f, rejected=why) for f, why in zip(faces, rejected)]
     if target is None:
         return PickResult(False, "no pickable face: " + "; ".join(sorted({f.rejected for f in checked})), faces=checked)
     return PickResult(True, "", target, faces=checked)
 
 
-def _target(face: TopFace, point: np.ndarray, grid: BinGrid) -> PickTarget:
-    """The pick of `point` (bin frame) on `face`, in world coordinates."""
+def _target(face: TopFace, point: np.ndarray, grid: BinGrid, touching: np.ndarray) -> PickTarget:
+    """The pick of `point` (bin frame) on `face`, in world coordinates; `touching` are the
+    higher points against its edge (bin frame)."""
     R = grid.pose.R
     axis = R @ np.array([np.cos(face.yaw), np.sin(face.yaw), 0.0])
     normal = R @ face.normal
     return PickTarget(position=grid.pose.apply(point), normal=normal, approach=-normal,
-                      yaw=wrap_half_turn(float(np.arctan2(axis[1], axis[0]))), face=face)
+                      yaw=wrap_half_turn(float(np.arctan2(axis[1], axis[0]))), face=face,
+                      higher_at=grid.pose.apply(touching.mean(axis=0)) if len(touching) else None)
+
+
+def bin_points(frame: DepthFrame, grid: BinGrid) -> tuple[np.ndarray, np.ndarray]:
+    """(world, bin frame) the frame's seen points, (N, 3) each."""
+    pts = depth_to_points(frame.depth, frame.intrinsics, frame.pose).reshape(-1, 3)
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    return pts, (pts - grid.pose.t) @ grid.pose.R
 
 
 def pile_top(frame: DepthFrame, grid: BinGrid, beyond_m: float) -> float | None:
@@ -414,9 +435,7 @@ def pile_top(frame: DepthFrame, grid: BinGrid, beyond_m: float) -> float | None:
     of the bin's own covers); None if nothing is seen there. The highest, not a percentile:
     a tilted box's top corner is a few points (the 99.5th percentile read 12-21 mm low on
     seeds 0-2 under `nominal`, the maximum within 1.2 mm), and a transfer height errs high."""
-    pts = depth_to_points(frame.depth, frame.intrinsics, frame.pose).reshape(-1, 3)
-    pts = pts[np.isfinite(pts).all(axis=1)]
-    local = (pts - grid.pose.t) @ grid.pose.R
+    pts, local = bin_points(frame, grid)
     size = np.asarray(grid.inner_size[:2])
     inside = np.all((local[:, :2] > -beyond_m) & (local[:, :2] < size + beyond_m), axis=1)
     return float(pts[inside, 2].max()) if inside.any() else None

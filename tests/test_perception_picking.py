@@ -105,11 +105,16 @@ def test_a_face_with_something_higher_lying_against_it_comes_after_a_clear_one()
     chosen, res = _stick_across(with_clear_box=True)
     assert chosen == 2, f"picked box {chosen}, not the clear lower box"
     assert "something higher lies against it" in {f.rejected for f in res.faces}
+    assert res.target.higher_at is None
 
 
 def test_a_face_with_something_against_it_is_still_picked_when_nothing_else_is():
-    chosen, _ = _stick_across(with_clear_box=False)
+    chosen, res = _stick_across(with_clear_box=False)
     assert chosen == 0
+    # where the stick touches the face's edge: over the stick (it spans x 0.065-0.095 m across
+    # the box's end; the box spans x 0.06-0.24 m, y 0.09-0.23 m)
+    at = source_grid().pose.inverse().apply(res.target.higher_at)
+    assert 0.05 < at[0] < 0.1 and 0.09 < at[1] < 0.23, at
 
 
 def test_a_face_under_one_left_for_later_comes_last():

@@ -167,7 +167,7 @@ def test_a_face_stuck_in_the_pile_is_left_for_later_items(monkeypatch):
         return PickResult(False, "no pickable face", faces=faces)
 
     tried, stuck = [], {0}  # pick attempts by face; the wedged box is stuck the first time
-    def fake_pick(box, point, yaw, normal=None, look=None):
+    def fake_pick(box, point, yaw, normal=None, look=None, look_again_at=None):
         k = 0 if np.linalg.norm(point[:2] - wedged[:2]) < 0.01 else 1
         tried.append(k)
         if k in stuck:
@@ -179,7 +179,8 @@ def test_a_face_stuck_in_the_pile_is_left_for_later_items(monkeypatch):
     monkeypatch.setattr(episode, "pile_top", lambda *a, **k: None)  # the stand-in sees no frame
     ep.look = lambda camera: None
     ep.cell.can_reach = lambda *a, **k: True
-    ep.cell.approach = lambda point, yaw, normal: normal
+    ep.tube_clear = lambda frame, cup: None  # nor a pile for the tool to meet
+    ep.cell.approach = lambda point, yaw, normal, clear=None: normal
     ep.cell.pick = fake_pick
     ep.cell.park = lambda: None
     try:

@@ -42,6 +42,7 @@ class SceneNames:
     tcp_site: str
     tool_body: str
     cup_geom: str
+    tube_geom: str  # the tool's extension between the flange and the bellows
     wrist_sensors: tuple[str, str]  # the flange's force and torque sensors
     boxes: tuple[str, ...]  # body name == geom name == f"box_{i:02d}"
     welds: tuple[str, ...]
@@ -233,6 +234,7 @@ def compose(config: CellConfig, boxes: Sequence[BoxSpec] | None) -> tuple[mjcf.R
         tcp_site=f"{ROBOT_PREFIX}{TOOL_NAME}/tcp",
         tool_body=f"{ROBOT_PREFIX}{TOOL_NAME}/tool",
         cup_geom=f"{ROBOT_PREFIX}{TOOL_NAME}/cup",
+        tube_geom=f"{ROBOT_PREFIX}{TOOL_NAME}/tube",
         wrist_sensors=(f"{ROBOT_PREFIX}{TOOL_NAME}/{FORCE_SENSOR}", f"{ROBOT_PREFIX}{TOOL_NAME}/{TORQUE_SENSOR}"),
         boxes=tuple(box_names),
         welds=tuple(weld_names),
