@@ -51,7 +51,9 @@ from perception.temporal import expose
 from policy.observation import Observation, Placement, build_observation, decode_action
 from policy.registry import make_deliberate, make_policy
 
-PICK_ATTEMPTS = 8  # faces tried when the cup does not seal, before the pile counts as unpickable
+# faces tried for one item before the pile counts as unpickable: a tote of 30-40 boxes shows
+# more (8 ended seed 4 of the 2026-12-23 run after eight stuck lifts on eight boxes in a row)
+PICK_ATTEMPTS = 16
 # pick failures that leave the whole face for later: stuck in the pile, out of the arm's
 # reach, a descent that met something above the face (another point on it meets it too), or
 # a lift that something came along with
@@ -261,29 +263,37 @@ class Episode:
             top = pile_top(frame, self.source_grid, self.cell_config.bins.source.wall_thickness + self.cell.catalog.max_edge / 2)
             if top is not None:  # transfers keep a carried box above the pile as measured now
                 self.cell.set_pile_top(top)
+            last_resort = False
             if not result.ok and result.faces and self.later:  # nothing else left: what was left for later
                 result = choose_pick(frame, self.source_grid, self.pick_config, reachable, avoid=near(failed))
+                last_resort = True
             if not result.ok:
                 return None, None, "source_empty" if not result.faces else f"unpickable: {result.reason}"
             target, err = result.target, self.noise.pick()
             point = target.position + [err.dx, err.dy, 0.0]
-            axis = self.cell.approach(point, target.yaw + err.dyaw, -target.approach, clear=self.tube_clear(frame, point))
             whole_face = RETRY_DISTANCE_M + max(target.face.length, target.face.width) / 2
+            yaw = target.yaw + err.dyaw
+            axis = self.cell.approach(point, yaw, -target.approach, clear=None if last_resort else self.tube_clear(frame, point))
+            if axis is None and not last_resort and self.cell.approach(point, yaw, -target.approach) is not None:
+                # a face the tool reaches only through the pile seen waits for every other face,
+                # as one against something higher does: it is tried when nothing else is left
+                self.later.append((target.position, whole_face))
+                why = f"the tool would meet the pile seen approaching the face at {np.round(point, 3).tolist()}; left for later"
+                self.attempts.append({"kind": "approach", "detail": why})
+                continue
             if axis is None:
                 failed.append((target.position, whole_face))  # a tilted face whose normal the wrist cannot follow
                 self.later.append((target.position, whole_face))
                 why = f"the arm cannot approach the face at {np.round(point, 3).tolist()} close enough to its normal"
-                if self.perception.tool_path.check and self.cell.approach(point, target.yaw + err.dyaw, -target.approach) is not None:
-                    why += " without its tool meeting the pile seen"
                 self.attempts.append({"kind": "approach", "detail": why})
                 continue
-            outcome = self.cell.pick(-1, point, target.yaw + err.dyaw, normal=axis,
+            outcome = self.cell.pick(-1, point, yaw, normal=axis,
                                      look=functools.partial(self.look_after_lift, frame, target.face),
                                      look_again_at=self.look_again_at(point, target.higher_at))
             if outcome.ok:
                 self.pick_load = {"pull_n": round(outcome.max_pull, 3), "moment_nm": round(outcome.max_moment, 3)}
                 self.later = [(p, r) for p, r in self.later if np.linalg.norm(target.position[:2] - p[:2]) > r]
-                return outcome.box, Picked(point, target.yaw + err.dyaw, (target.position, whole_face)), ""
+                return outcome.box, Picked(point, yaw, (target.position, whole_face)), ""
             # out of reach (the box, if sealed, put back) is a face to leave out, like a stuck
             # box; a drop fails the episode
             if outcome.failure == "drop":

@@ -37,8 +37,8 @@ def test_a_tube_leaning_over_a_tall_neighbour_meets_it_and_one_leaning_away_does
 
 
 def test_the_face_under_the_cup_is_not_in_the_tube():
-    # lowered onto the face itself, the tube stands off it by its distance from the cup: a
-    # tube at right angles to the face leaves it clear whatever its tilt over the face
+    # the tube starts 5 cm from the cup: leaning up to 35 deg over the face it is lowered
+    # onto, its lowest point stays 2.5 cm above it (margin included)
     grid, surface = _scene()
     for tilt in (0.0, 20.0, 35.0):
         assert _meets(grid, surface, tilt, -1.0) == 0
