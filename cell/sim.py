@@ -499,10 +499,11 @@ class Cell:
         shown = look is not None and look_again_at is not None and not (failure or loads or carried or mon.dropped)
         if shown:
             again = TcpPose(np.array([*self._over_source(look_again_at), lifted.pos[2]]), yaw)
-            failure = self._line(lifted, again, mc.max_tcp_speed, monitor=mon)
-            if not (failure or mon.dropped):
+            # where the arm cannot hold it there (no IK path: it stays where it is) it goes on
+            shown = self._line(lifted, again, mc.max_tcp_speed, monitor=mon) is None
+            if shown and not mon.dropped:
                 carried = look_still(again)
-            if (failure or carried) and not mon.dropped:  # back over where the box came from
+            if carried and not mon.dropped:  # back over where the box came from
                 self._line(self._current_pose(), lifted, mc.max_tcp_speed, monitor=_Monitor())
         if (loads or failure or carried) and not mon.dropped:
             box = self.suction.held

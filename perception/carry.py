@@ -14,6 +14,9 @@ own pixels are missing in the second frame (its self-filter: it knows its joints
 model); the held box's region is the picked face's points widened by `margin_m`, by the side
 a tilted box shows from above, and by how far turning a tilted face upright moves its rim. Cells seen in only one of the frames say
 nothing. Both frames carry the same calibration error, so their difference does not.
+The arm hides the far side of the cup from the camera over the lift; a face picked with
+something higher against it is looked at again with the box held where the arm's shadow
+falls away from that side, the held region moved with the cup.
 """
 
 from __future__ import annotations
@@ -89,7 +92,7 @@ def came_along(before: DepthFrame, after: DepthFrame, grid: BinGrid, face: TopFa
     (`after`, the robot's own pixels missing); `face` is the picked face (bin frame), `cup_z`
     the cup's height above the bin floor now (from the joints), `max_edge` the longest box
     edge the cell expects, `moved` how far the cup has carried the box sideways since the
-    pick (m, bin frame x and y: from the joints)."""
+    look over the lift (m, bin frame x and y, from the joints: a second look from elsewhere)."""
     cell, pad = cfg.cell_m, cfg.beyond_walls_m
     lo = np.array([-pad, -pad])
     shape = tuple(int(v) for v in np.ceil((np.asarray(grid.inner_size[:2]) + 2 * pad) / cell))

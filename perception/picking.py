@@ -288,7 +288,7 @@ def _off_walls(xy: np.ndarray, grid: BinGrid, margin: float) -> np.ndarray:
 
 class PointsByX:
     """Points (N, 3) sorted by x once, so those over a box of the bin floor are found by
-    bisection: a pick tests each of some 40 faces twice against the frame's ~100k points."""
+    bisection: a pick tests each of some 40 faces twice against all the frame's points."""
 
     def __init__(self, points: np.ndarray):
         self.points = points
