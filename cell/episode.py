@@ -256,7 +256,7 @@ class Episode:
         def reachable(point: np.ndarray) -> bool:
             return self.cell.can_reach(point, 0.0)
 
-        why = ""
+        why, retried = "", False
         for _ in range(PICK_ATTEMPTS):
             frame = self.look("source")
             result = choose_pick(frame, self.source_grid, self.pick_config, reachable, avoid=near(failed + self.later))
@@ -267,6 +267,12 @@ class Episode:
             if not result.ok and result.faces and self.later:  # nothing else left: what was left for later
                 result = choose_pick(frame, self.source_grid, self.pick_config, reachable, avoid=near(failed))
                 last_resort = True
+            if not result.ok and result.faces and failed and not retried:
+                # every face seen failed in this item: the put-backs have moved the pile since,
+                # so each is tried once more (seed 4 at 0.7 cm ended here after 11 items)
+                failed.clear()
+                retried, last_resort = True, True
+                result = choose_pick(frame, self.source_grid, self.pick_config, reachable, avoid=near(failed))
             if not result.ok:
                 return None, None, "source_empty" if not result.faces else f"unpickable: {result.reason}"
             target, err = result.target, self.noise.pick()
