@@ -37,7 +37,8 @@ def bench_episode(args: Any) -> dict[str, Any]:
         cell_config = load_cell_config(args)
         cfg = episode_config(args, cell_config)
         check_episode_inputs(cfg)
-        episodes = positive_episodes(getattr(args, "episodes", None) or 1)
+        episodes = getattr(args, "episodes", None)
+        episodes = positive_episodes(1 if episodes is None else episodes)  # 0 is an error, not one episode
         cpu = time.process_time()
         records = [run_episode(cell_config, dataclasses.replace(cfg, seed=cfg.seed + i)) for i in range(episodes)]
         cpu = time.process_time() - cpu

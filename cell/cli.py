@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import argparse
+import functools
 import importlib
 import json
+import os
 import sys
-from typing import Any, Sequence
+import warnings
+from typing import Any, MutableMapping, Sequence
 
-from policy.bounds import SEEDS, arg_type
+from policy.bounds import SEEDS, Interval, arg_type
 from policy.errors import InputError
 
 SUBCOMMANDS = ("eval", "train", "bench", "run", "sweep", "video", "scene", "dataset")
@@ -59,6 +62,7 @@ def int_at_most(hi: int, lo: int = 1):
             raise argparse.ArgumentTypeError(f"must be between {lo} and {hi}, got {value}")
         return value
 
+    parse.kind, parse.bound = int, Interval(f"[{lo}, {hi}]")  # declared as arg_type's are: values outside exit 2
     return parse
 
 
@@ -68,6 +72,76 @@ def finite_float(lo: float, hi: float):
     return arg_type(float, f"({lo:g}, {hi:g}]")
 
 
+# what renders (MuJoCo's off-screen GL): these commands, and these bench subjects
+RENDERING_COMMANDS = ("run", "sweep", "video")
+RENDERING_BENCHES = ("episode", "video")
+GL_HELP = ("set MUJOCO_GL=egl (a GPU driver's or Mesa's libEGL) or MUJOCO_GL=osmesa (libOSMesa), "
+           "with PYOPENGL_PLATFORM unset or the same, or run where a display is")
+
+
+def choose_gl_backend(environ: MutableMapping[str, str] = os.environ, platform: str = sys.platform) -> str | None:
+    """Where MUJOCO_GL is unset on Linux with no display (no DISPLAY, no WAYLAND_DISPLAY), set it to
+    an off-screen backend before anything imports mujoco: `egl` (`osmesa` where PYOPENGL_PLATFORM
+    already says so), PYOPENGL_PLATFORM to match. MuJoCo's own default there, GLFW, has no window
+    to open. Returns the backend set, None where it left the environment alone."""
+    if environ.get("MUJOCO_GL") or not platform.startswith("linux"):
+        return None
+    if environ.get("DISPLAY") or environ.get("WAYLAND_DISPLAY"):
+        return None
+    backend = "osmesa" if environ.get("PYOPENGL_PLATFORM", "").lower() == "osmesa" else "egl"
+    environ["MUJOCO_GL"] = backend
+    environ.setdefault("PYOPENGL_PLATFORM", backend)
+    return backend
+
+
+def renders(args: argparse.Namespace) -> bool:
+    """Whether the command parsed into `args` renders in this process (a sweep on a Ray
+    cluster renders on its nodes)."""
+    if args.command == "bench":
+        return getattr(args, "subject", None) in RENDERING_BENCHES
+    if args.command == "sweep" and getattr(args, "ray_address", None):
+        return False
+    return args.command in RENDERING_COMMANDS
+
+
+@functools.cache
+def render_problem() -> str:
+    """'' where MuJoCo renders off-screen in this process (one 8 x 8 frame of an empty
+    model, once per process), else what went wrong, in one line."""
+    try:
+        with warnings.catch_warnings():  # GLFW's "no display" warnings: the error says it
+            warnings.simplefilter("ignore")
+            import mujoco
+
+            model = mujoco.MjModel.from_xml_string("<mujoco/>")
+            renderer = mujoco.Renderer(model, height=8, width=8)
+            try:
+                renderer.update_scene(mujoco.MjData(model))
+                renderer.render()
+            finally:
+                renderer.close()
+    except Exception as exc:  # noqa: BLE001 - any failure to render is the answer
+        return one_line(f"{type(exc).__name__}: {exc}")
+    return ""
+
+
+def check_rendering() -> None:
+    """InputError, one line saying what to set, where MuJoCo cannot render here."""
+    if problem := render_problem():
+        backend = os.environ.get("MUJOCO_GL") or "unset"
+        raise InputError(f"cannot render off-screen with MUJOCO_GL={backend} ({problem}); {GL_HELP}")
+
+
+def all_crashed(command: str, records: Sequence[dict[str, Any]]) -> int:
+    """1, with one line on stderr naming the first error, where every episode of `run` or
+    `sweep` ended in `error` (the records and tables are written all the same); else 0."""
+    if not records or not all(r.get("error") for r in records):
+        return 0
+    sys.stderr.write(f"gopt-cell {command}: error: every episode ({len(records)}) ended in error; "
+                     f"the first: {one_line(str(records[0]['error']))}\n")
+    return 1
+
+
 def print_json(obj: Any) -> None:
     """The `--json` contract: the last line printed is one JSON object."""
     sys.stdout.write(json.dumps(obj, sort_keys=True) + "\n")
@@ -75,8 +149,18 @@ def print_json(obj: Any) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    choose_gl_backend()  # before the commands' modules import mujoco
     try:
+        parser = build_parser()
+    except RuntimeError as exc:  # mujoco's import refuses a MUJOCO_GL it does not know
+        if "MUJOCO_GL" not in str(exc):
+            raise
+        sys.stderr.write(f"gopt-cell: error: {one_line(str(exc))}; {GL_HELP}\n")
+        return 2
+    args = parser.parse_args(argv)
+    try:
+        if renders(args):
+            check_rendering()
         return int(args._run(args) or 0)
     except InputError as exc:
         sys.stderr.write(f"gopt-cell {args.command}: error: {one_line(str(exc))}\n")

@@ -25,6 +25,7 @@ MAX_BUFFER_CM = 5.0
 FIXED_BUFFER_MODES = ("per_side", "gap")
 BUFFER_MODES = (*FIXED_BUFFER_MODES, "adaptive")
 ADAPTIVE = "adaptive"
+MAX_ITEMS_CAP = 100_000  # `max_items` at most (a pile holds at most cell.config.MAX_PILE_BOXES)
 CELL_TOL = 1e-6  # metres -> cells rounds up; only float noise on an exact multiple is forgiven
 
 
@@ -66,7 +67,7 @@ class EpisodeConfig:
     buffer_cm: float = 0.7  # the paper's real-cell buffer (0 and unused when adaptive)
     buffer_mode: str = "per_side"  # BUFFER_MODES
     noise: str = "nominal"  # sensing noise profile (perception.noise)
-    max_items: int = 0  # 0: until the source bin is empty or nothing fits
+    max_items: int = within(0, f"[0, {MAX_ITEMS_CAP}]")  # 0: until the source bin is empty or nothing fits
     # "": the policy decides alone; "K,M,D": each decision deliberated with Monte-Carlo rollouts
     # (policy.deliberate) over futures drawn from the pile's catalog (cell.planning.futures)
     deliberate: str = ""
@@ -91,8 +92,6 @@ class EpisodeConfig:
             raise InputError(f"buffer mode must be one of {', '.join(BUFFER_MODES)}, got {self.buffer_mode!r}")
         if self.buffer_mode == ADAPTIVE and self.buffer_cm != 0:
             raise InputError(f"the adaptive buffer sizes itself: leave buffer_cm at 0, got {self.buffer_cm:g}")
-        if self.max_items < 0:
-            raise InputError(f"max items must be positive (0: no cap), got {self.max_items}")
         if self.deliberate:
             from policy.deliberate import parse_budget  # torch: only when asked for
 

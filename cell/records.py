@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
+from cell.code_identity import code_identity
 from policy.errors import InputError
 
 FAILURE_KINDS = ("collision", "toppled", "displaced", "outside", "dropped", "ik")
@@ -80,6 +81,9 @@ class EpisodeRecord:
     # every cell parameter that differs from the default cell's (the preset's and a --config
     # file's alike; the episode table aside, the fields above state it), dotted path -> value
     config_changes: dict[str, Any] = field(default_factory=dict)
+    # the code that ran it (cell.code_identity): package version, git commit, dirty flag; {} in
+    # records written before the field
+    commit: dict[str, Any] = field(default_factory=dict)
     # extras
     key: str = ""  # identity of (cell config, episode config, weights, catalog): what a resumed sweep skips
     planned_utilization: float = 0.0  # what the plan believed it packed (measured dims)
@@ -106,13 +110,14 @@ class EpisodeRecord:
 
 def provenance(cell_config: Any, cfg: Any, checkpoint_sha256: str) -> dict[str, Any]:
     """What made an episode, as its record states it: buffer mode, deliberation, weights,
-    catalog, preset, and every cell parameter set away from the default cell."""
+    catalog, preset, every cell parameter set away from the default cell, and the code
+    (`commit`: version, git commit, dirty flag). The sweep key hashes all of it."""
     catalog = cell_config.pile.load_catalog()
     changes = {k: v for k, v in changed_fields(cell_config, type(cell_config)()).items()
                if not k.startswith("episode.") and k != "preset"}
     return {"buffer_mode": cfg.buffer_mode, "deliberate": cfg.deliberate, "checkpoint_sha256": checkpoint_sha256,
             "catalog": catalog.name, "catalog_sha256": catalog.sha256, "cell_preset": cell_config.preset or "default",
-            "config_changes": changes}
+            "config_changes": changes, "commit": code_identity()}
 
 
 def changed_fields(config: Any, default: Any, prefix: str = "") -> dict[str, Any]:

@@ -26,6 +26,7 @@ from typing import Any, Callable, Iterator, Sequence
 
 from tqdm import tqdm
 
+from cell.code_identity import adopt, code_identity
 from cell.episode_config import EpisodeConfig, with_buffer
 from cell.records import JsonlAppender, crash_record, make_out_dir, provenance, read_jsonl
 from policy.errors import InputError
@@ -54,7 +55,8 @@ def episode_key(cell_config: Any, episode_config: EpisodeConfig) -> str:
     The cell config's own `episode` section (the base the flags overrode) is left out:
     the episode config given here is what runs. The contents of the files it names count
     too (the policy's weights, the box catalog), so a rewritten checkpoint or catalog at
-    the same path is a new episode.
+    the same path is a new episode, and so does the code (`provenance`'s `commit`: version,
+    git commit, dirty flag), so a sweep resumed after a code change re-runs what other code made.
     """
     cell = _plain(cell_config)
     if isinstance(cell, dict):
@@ -103,12 +105,15 @@ def attempt(episode_fn: EpisodeFn, cell_config: Any, job: Job) -> dict[str, Any]
 PARENT_CHECK_S = 1.0  # how often a pool worker looks whether its sweep is still alive
 
 
-def _worker_init(parent: int) -> None:
+def _worker_init(parent: int, identity: dict[str, Any] | None = None) -> None:
     """Each worker owns one core (torch's and OpenMP's default thread pools would
     oversubscribe), and ends when the sweep `parent` that started it is killed (even
     before this ran): a pool's workers otherwise live on, running episodes nobody will
-    record, on the cores of the rerun."""
+    record, on the cores of the rerun. Its records state the code identity the parent
+    made the keys with (`identity`)."""
     os.environ["OMP_NUM_THREADS"] = "1"  # read when torch is first imported, in the episode
+    if identity is not None:
+        adopt(identity)
 
     def watch() -> None:
         while os.getppid() == parent:
@@ -125,7 +130,8 @@ def _local(episode_fn: EpisodeFn, cell_config: Any, jobs: list[Job], workers: in
         return
     # spawn, not fork: a forked MuJoCo/EGL or torch state is not safe to reuse.
     ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init, initargs=(os.getpid(),)) as pool:
+    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init,
+                             initargs=(os.getpid(), code_identity())) as pool:
         futures = [pool.submit(attempt, episode_fn, cell_config, job) for job in jobs]
         try:
             for future in as_completed(futures):

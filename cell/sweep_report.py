@@ -16,6 +16,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from cell.code_identity import short_label
 from cell.episode_config import ADAPTIVE, buffer_label
 from cell.records import FAILURE_KINDS
 from policy.files import atomic_output
@@ -67,6 +68,12 @@ def per_side_cm(records: Sequence[dict[str, Any]]) -> float:
     return float(np.mean(grown)) / 10 if grown else math.nan
 
 
+def commits_measured(records: Sequence[dict[str, Any]]) -> str:
+    """The code the records were made by: `1a2b3c4`, `1a2b3c4+dirty`, several joined by '/'
+    (sorted), `unknown` for records written before records named their commit."""
+    return "/".join(sorted({short_label(r.get("commit")) for r in records}))
+
+
 def sweep_rows(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     """One row per (policy, noise, buffer), sorted in that order."""
     groups: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
@@ -97,6 +104,7 @@ def sweep_rows(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
             "plans_rejected": sum(r.get("plans_rejected", 0) for r in rs),
             "crashed": sum(1 for r in rs if r.get("error")),
             "physics_warnings": sum(sum(r.get("physics_warnings", {}).values()) for r in rs),  # MuJoCo's, all kinds
+            "commit": commits_measured(rs),
         }
         for kind in FAILURE_KINDS:
             row[f"failures_{kind}"] = sum(1 for r in rs for f in r["failures"] if f["kind"] == kind)
@@ -242,4 +250,12 @@ def markdown_table(rows: Sequence[dict[str, Any]], records: Sequence[dict[str, A
 
 def write_markdown(rows: Sequence[dict[str, Any]], records: Sequence[dict[str, Any]], path: str | Path) -> None:
     with atomic_output(path) as tmp:
-        tmp.write_text(markdown_table(rows, records))
+        tmp.write_text(markdown_table(rows, records) + f"\nMeasured with the code at {commit_line(records)}.\n")
+
+
+def commit_line(records: Sequence[dict[str, Any]]) -> str:
+    """`commit 1a2b3c4 (gopt-cell 0.1.0)`, `commits 1a2b3c4/5d6e7f8+dirty (...)`: what sweep.md says it measured."""
+    commits = commits_measured(records)
+    versions = sorted({str(r["commit"]["version"]) for r in records if (r.get("commit") or {}).get("version")})
+    shown = f" (gopt-cell {'/'.join(versions)})" if versions else ""
+    return f"{'commits' if '/' in commits else 'commit'} {commits}{shown}"

@@ -21,10 +21,13 @@ from typing import Any, Sequence
 import cv2
 import numpy as np
 
+from policy.bounds import Interval
 from policy.errors import InputError
 from policy.files import atomic_output, remove_stale_partials
 
 FONT = cv2.FONT_HERSHEY_SIMPLEX
+# what VideoSettings takes; the video flags declare the same ranges (cell.commands.episode_args)
+FPS_RANGE, SPEED_RANGE, PIXELS_RANGE = Interval("[1, 120]"), Interval("[0.1, 100]"), Interval("[64, 3840]")
 
 
 @dataclass(frozen=True)
@@ -35,14 +38,14 @@ class VideoSettings:
     speed: float = 4.0  # simulated seconds per second of video (an episode is minutes long)
 
     def __post_init__(self) -> None:
-        if not (1 <= self.fps <= 120):
-            raise InputError(f"video fps must be between 1 and 120, got {self.fps:g}")
-        if not (0.1 <= self.speed <= 100):
-            raise InputError(f"video speed must be between 0.1 and 100 x real time, got {self.speed:g}")
+        if self.fps not in FPS_RANGE:
+            raise InputError(f"video fps must be in {FPS_RANGE.text}, got {self.fps:g}")
+        if self.speed not in SPEED_RANGE:
+            raise InputError(f"video speed must be in {SPEED_RANGE.text} x real time, got {self.speed:g}")
         for name in ("width", "height"):
             v = getattr(self, name)
-            if not (64 <= v <= 3840) or v % 2:
-                raise InputError(f"video {name} must be an even number of pixels in [64, 3840], got {v}")
+            if v not in PIXELS_RANGE or v % 2:
+                raise InputError(f"video {name} must be an even number of pixels in {PIXELS_RANGE.text}, got {v}")
 
 
 class VideoWriter:

@@ -18,8 +18,9 @@ to its type hint too, bounded or not: an int field takes no bool or float, a flo
 any finite number (an int is stored as a float), a tuple field a list or tuple of the
 right length whose every element meets the bound, `X | None` also None, a `Literal` one of
 its values. Nested config dataclasses check themselves. `arg_type` is the same check as an
-argparse type, for a flag that sets no config field; `read_toml` the one way a config file
-is read.
+argparse type, for a flag that sets no config field (the type keeps its `kind` and `bound`,
+so tests/test_fuzz_cli.py holds the CLI to them; `allows` is the check as a yes or no);
+`read_toml` the one way a config file is read.
 """
 
 from __future__ import annotations
@@ -116,6 +117,16 @@ def check_seed(seed: Any) -> int:
     return check_value(seed, int, SEEDS, "a seed")
 
 
+def allows(hint: Any, value: Any, bound: Interval | None = None, choices: tuple | None = None) -> bool:
+    """Whether a field typed `hint`, declared with `bound` or `choices`, takes `value` (what
+    `check_fields` would say of it)."""
+    try:
+        _checked(hint, value, bound, choices)
+    except _Refused:
+        return False
+    return True
+
+
 def arg_type(kind: type, interval: str | Interval, what: str = ""):
     """argparse type: the flag's text as a `kind` in `interval` (argparse's one-line error names
     the flag; `what` names the value in it, e.g. "a seed")."""
@@ -131,6 +142,7 @@ def arg_type(kind: type, interval: str | Interval, what: str = ""):
         except _Refused as refused:
             raise argparse.ArgumentTypeError(f"{what + ' ' if what else ''}must be {refused.allowed}, got {text}") from None
 
+    parse.kind, parse.bound = kind, bound  # the declaration, for whoever checks the checks (tests/test_fuzz_cli.py)
     return parse
 
 

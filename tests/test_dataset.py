@@ -99,7 +99,7 @@ def test_save_keeps_the_old_file_when_writing_fails(tmp_path, monkeypatch):
         (["--length", "0"], "sequence length must be a positive integer"),
         (["--instances", "-3"], "number of instances must be a positive integer"),
         (["--item-scale", "3"], "does not fit in the 10x10x10 bin"),
-        (["--bin-size", "40000", "10", "10"], "does not fit the format's int16"),
+        (["--bin-size", "40000", "10", "10"], "--bin-size: must be between 1 and 32767"),  # the file's int16
         (["--seed", "-1"], "seed must be a non-negative integer"),
     ],
 )

@@ -32,7 +32,7 @@ def test_toml_table_overrides_only_what_it_names():
 @pytest.mark.parametrize("table,message", [
     ("buffer_cm = -1", "buffer"),
     ("buffer_cm = 9", "buffer"),
-    ("max_items = -1", "max items"),
+    ("max_items = -1", r"max_items must be an integer in \[0, 100000\]"),
     ("tilt_limit_deg = 0", "tilt_limit_deg"),
     ("settle_s = -2", "settle_s"),
     ("support_margin_cells = -0.5", "support_margin_cells"),

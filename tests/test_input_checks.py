@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import os
+import sys
 
 import pytest
 import torch
@@ -388,7 +389,7 @@ def test_the_bounds_checker_names_the_key_and_stores_canonical_values():
         assert str(exc.value) == message and exc.value.at("cell.sec").args[0] == "cell." + message
 
 
-NOT_YET_BOUNDED = {"episode.buffer_cm", "episode.max_items"}  # hand-checked in EpisodeConfig, messages pinned
+NOT_YET_BOUNDED = {"episode.buffer_cm"}  # hand-checked in EpisodeConfig, messages pinned
 
 
 def test_every_numeric_config_field_declares_its_range():
@@ -496,3 +497,139 @@ def test_sweep_rows_total_the_physics_warnings_and_old_records_count_none():
     header, _, line = markdown_table(rows, [old]).splitlines()
     assert header.endswith("| physics warnings |") and line.endswith("| 3 |")
     assert record(3)["physics_warnings"] == {}
+
+
+# ----------------------------------------------------------------------------- 11. counts, GL, runs that all crashed
+
+
+@pytest.mark.parametrize("argv, flag", [
+    (["bench", "episode", "--episodes", "0"], "--episodes"),
+    (["bench", "episode", "--episodes", "-2"], "--episodes"),
+    (["bench", "episode", "--max-items", "0"], "--max-items"),
+    (["bench", "train", "--num-envs", "0"], "--num-envs"),  # a subject that does not use it
+    (["bench", "cell", "--bin-scale", "0"], "--bin-scale"),
+    (["run", "--out", "{tmp}/r", "--episodes", "0"], "--episodes"),
+    (["run", "--out", "{tmp}/r", "--max-items", "0"], "--max-items"),
+    (["run", "--out", "{tmp}/r", "--fps", "0"], "--fps"),  # without --video too
+    (["run", "--out", "{tmp}/r", "--video", "--size", "0", "0"], "--size"),
+    (["run", "--out", "{tmp}/r", "--video", "--video-speed", "-1"], "--video-speed"),
+    (["sweep", "--out", "{tmp}/r", "--buffers", "0", "--episodes", "0"], "--episodes"),
+    (["sweep", "--out", "{tmp}/r", "--buffers", "0", "--episodes", "1", "--workers", "0"], "--workers"),
+    (["sweep", "--out", "{tmp}/r", "--buffers", "0", "--episodes", "1", "--max-items", "-1"], "--max-items"),
+    (["video", "--out", "{tmp}/r/v.mp4", "--max-items", "0"], "--max-items"),
+    (["video", "--out", "{tmp}/r/v.mp4", "--fps", "0"], "--fps"),
+    (["eval", "--policy", "bestfit", "--instances", "0"], "instances"),
+    (["dataset", "--out", "{tmp}/r/d.npz", "--instances", "0"], "instances"),
+    (["dataset", "--out", "{tmp}/r/d.npz", "--bin-size", "0", "10", "10"], "bin size"),
+    (["train", "--out", "{tmp}/r", "--num-steps", "0"], "num_steps"),
+])
+def test_a_count_of_zero_or_below_is_one_line_and_runs_nothing(tmp_path, capsys, monkeypatch, no_training, argv, flag):
+    import cell.episode
+    import cell.sweep
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("work started")
+
+    monkeypatch.setattr(cell.episode, "run_episode", refuse)
+    monkeypatch.setattr(cell.sweep, "_local", refuse)
+    argv = [a.format(tmp=tmp_path) for a in argv]
+    if argv[0] in ("run", "sweep", "video"):
+        argv += ["--policy", "bestfit"]
+    line = cli_rejection(argv, capsys, argv)
+    assert flag in line, line
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_max_items_zero_still_means_no_cap_in_a_config_file():
+    from cell.episode_config import EpisodeConfig
+
+    assert EpisodeConfig(max_items=0).max_items == 0
+    with pytest.raises(InputError, match=r"episode.max_items must be an integer in \[0, 100000\], got -1"):
+        EpisodeConfig(max_items=-1)
+
+
+def test_the_cli_picks_egl_where_no_backend_is_set_and_there_is_no_display():
+    from cell.cli import choose_gl_backend
+
+    env: dict[str, str] = {}
+    assert choose_gl_backend(env, "linux") == "egl" and env == {"MUJOCO_GL": "egl", "PYOPENGL_PLATFORM": "egl"}
+    env = {"PYOPENGL_PLATFORM": "osmesa"}
+    assert choose_gl_backend(env, "linux") == "osmesa" and env["MUJOCO_GL"] == "osmesa"
+    for kept in ({"MUJOCO_GL": "glfw"}, {"DISPLAY": ":0"}, {"WAYLAND_DISPLAY": "wayland-0"}):
+        env = dict(kept)
+        assert choose_gl_backend(env, "linux") is None and env == kept
+    assert choose_gl_backend({}, "darwin") is None
+
+
+def _headless_env(**extra: str) -> dict[str, str]:
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM", "DISPLAY", "WAYLAND_DISPLAY")}
+    return {**env, "OMP_NUM_THREADS": "1", **extra}
+
+
+def _cli(args: list[str], env: dict[str, str], cwd):
+    import subprocess
+
+    return subprocess.run([sys.executable, "-m", "cell", *args], env=env, cwd=cwd, capture_output=True, text=True,
+                          timeout=300)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the off-screen back-ends are Linux's")
+def test_a_rendering_command_without_mujoco_gl_on_a_headless_machine_renders(tmp_path):
+    import json
+
+    done = _cli(["run", "--policy", "bestfit", "--noise", "none", "--max-items", "1", "--out", str(tmp_path / "r"),
+                 "--json"], _headless_env(), tmp_path)
+    assert done.returncode == 0, done.stderr[-2000:]
+    (record,) = read_jsonl(tmp_path / "r" / "episodes.jsonl")
+    assert record["error"] is None and record["items_packed"] == 1, record["error"]
+    assert json.loads(done.stdout.splitlines()[-1])["errors"] == 0
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="GLFW without a display fails on Linux")
+@pytest.mark.parametrize("backend", ["glfw", "bogus"])
+def test_a_backend_that_cannot_render_here_is_one_line_saying_what_to_set(tmp_path, backend):
+    done = _cli(["video", "--policy", "bestfit", "--out", str(tmp_path / "r" / "v.mp4")],
+                _headless_env(MUJOCO_GL=backend), tmp_path)
+    lines = done.stderr.strip().splitlines()
+    assert done.returncode == 2 and len(lines) == 1 and "Traceback" not in done.stderr, done.stderr
+    assert "MUJOCO_GL=egl" in lines[0] and ("cannot render" in lines[0] or backend in lines[0]), lines[0]
+    assert not (tmp_path / "r").exists()
+
+
+def _crashing(monkeypatch, crash_seeds):
+    """run_episode raises for `crash_seeds`; other seeds get a plain successful record."""
+    import cell.episode
+    from cell.records import EpisodeRecord
+
+    def episode(cell_config, cfg, **kwargs):
+        if cfg.seed in crash_seeds:
+            raise RuntimeError(f"no GL context for seed {cfg.seed}")
+        return EpisodeRecord(episode=0, seed=cfg.seed, policy=cfg.policy, buffer_cm=cfg.buffer_cm, noise=cfg.noise,
+                             success=True, items_packed=1)
+
+    monkeypatch.setattr(cell.episode, "run_episode", episode)
+
+
+@pytest.mark.parametrize("command", ["run", "sweep"])
+def test_run_and_sweep_exit_1_when_every_episode_ended_in_error(tmp_path, capsys, monkeypatch, command):
+    _crashing(monkeypatch, {0, 1})
+    out = tmp_path / "out"
+    argv = [command, "--out", str(out), "--policy", "bestfit", "--episodes", "2", "--json"]
+    argv += ["--buffers", "0", "--workers", "1"] if command == "sweep" else []
+    assert main(argv) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith(f"gopt-cell {command}: error: every episode (2) ended in error; "
+                              "the first: RuntimeError: no GL context for seed 0"), err
+    assert [r["error"] is not None for r in read_jsonl(out / "episodes.jsonl")] == [True, True]  # recorded all the same
+    if command == "sweep":
+        assert (out / "sweep.csv").exists() and (out / "sweep.md").exists()
+
+
+@pytest.mark.parametrize("command", ["run", "sweep"])
+def test_run_and_sweep_exit_0_when_some_episode_ran(tmp_path, capsys, monkeypatch, command):
+    _crashing(monkeypatch, {0})
+    argv = [command, "--out", str(tmp_path / "out"), "--policy", "bestfit", "--episodes", "2"]
+    argv += ["--buffers", "0", "--workers", "1"] if command == "sweep" else []
+    assert main(argv) == 0
+    assert "every episode" not in capsys.readouterr().err

@@ -33,7 +33,9 @@ def _untouched(out):
     (["--policy", "bestfit", "--checkpoint", "missing.pt"], "checkpoint"),
     (["--policy", "gopt", "--checkpoint", "missing.safetensors"], "checkpoint"),
     (["--episodes", "0"], "episodes"),
-    (["--max-items", "-3"], "max items"),
+    (["--max-items", "-3"], "--max-items"),
+    (["--max-items", "0"], "--max-items"),
+    (["--fps", "0"], "--fps"),  # checked without --video too
     (["--buffer-cm", "abc"], "a number of cm or adaptive"),
     (["--deliberate", "4,0,5"], "three positive integers"),
     (["--deliberate", "4,16"], "K,M,D"),

@@ -8,6 +8,7 @@ import json
 import pytest
 
 from cell.cli import main
+from cell.code_identity import short_label
 from cell.records import read_jsonl
 
 pytestmark = pytest.mark.slow
@@ -28,7 +29,10 @@ def test_tiny_sweep_writes_jsonl_csv_png_md_and_a_rerun_skips_everything(tmp_pat
     rows = list(csv.DictReader(open(out / "sweep.csv")))
     assert [(r["buffer_cm"], r["noise"], r["episodes"]) for r in rows] == [("0", "none", "1"), ("0.7", "none", "1")]
     assert (out / "sweep.png").stat().st_size > 10_000
-    table = (out / "sweep.md").read_text().splitlines()
+    table, measured = (out / "sweep.md").read_text().split("\n\n")
+    table = table.splitlines()
+    assert measured.startswith("Measured with the code at commit") and rows[0]["commit"] in measured
+    assert rows[0]["commit"] == short_label(records[0]["commit"]) and records[0]["commit"]["version"]
     assert len(table) == 4 and [line.split(" | ")[:3] for line in table[2:]] == [["| bestfit", "none", "0"],
                                                                                   ["| bestfit", "none", "0.7"]]
     # the buffer shows in the plan: 7 mm more on every side is 2 cells more per footprint axis

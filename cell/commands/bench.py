@@ -6,7 +6,7 @@ import argparse
 import importlib
 
 from cell.cli import finite_float, int_at_most, seed_arg
-from cell.commands.episode_args import add_cell_arguments, buffer_arg
+from cell.commands.episode_args import add_cell_arguments, buffer_arg, episodes_arg, max_items_arg
 from policy.dataset import MAX_BIN_SCALE
 from policy.errors import InputError
 
@@ -36,14 +36,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--init-from", metavar="CKPT",
                         help="train: start from this policy checkpoint's weights (its EMS counts set the batch shapes)")
     episode = parser.add_argument_group("episode")
-    episode.add_argument("--episodes", type=int, help="episodes, seeds seed .. seed+N-1 (default 1)")
+    episode.add_argument("--episodes", type=episodes_arg, help="episodes, seeds seed .. seed+N-1 (default 1)")
     add_cell_arguments(episode)
     episode.add_argument("--policy", help="packing policy (default: the config's, gopt)")
     episode.add_argument("--noise", help="sensing noise profile (default: the config's, nominal)")
     episode.add_argument("--buffer-cm", type=buffer_arg, metavar="B|adaptive",
                          help="buffer around each box, cm, or adaptive (default: the config's)")
     episode.add_argument("--seed", type=seed_arg, help="seed of the first episode (default 0)")
-    episode.add_argument("--max-items", type=int, metavar="K", help="stop after K items (default: no cap)")
+    episode.add_argument("--max-items", type=max_items_arg, metavar="K",
+                         help="stop after K items, K at least 1 (default: the config's, no cap)")
     parser.add_argument("--json", action="store_true", help="print the result as one JSON line")
 
 
@@ -58,7 +59,11 @@ def _bench_function(subject: str):
 
 
 def run(args: argparse.Namespace) -> int:
-    result = _bench_function(args.subject)(args)
+    function = _bench_function(args.subject)
+    for flag, value in (("--bin-scale", args.bin_scale), ("--num-envs", args.num_envs)):
+        if value < 1:  # every subject: one that does not use the flag would take 0 silently
+            raise InputError(f"{flag} must be at least 1, got {value}")
+    result = function(args)
     for key, value in result.items():
         shown = f"{value:,.1f}" if isinstance(value, float) and abs(value) >= 100 else (
             f"{value:.4g}" if isinstance(value, float) else value

@@ -19,8 +19,9 @@ HELP = "write a fixed RS test file of item sequences from a seed"
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, help="the .npz to write (replaced atomically)")
-    parser.add_argument("--bin-size", type=int, nargs=3, default=(10, 10, 10), metavar=("L", "W", "H"),
-                        help="the bin, in grid cells (default 10 10 10)")
+    parser.add_argument("--bin-size", type=int_at_most(MAX_FILE_SIDE), nargs=3, default=(10, 10, 10),
+                        metavar=("L", "W", "H"),
+                        help=f"the bin, in grid cells, sides at most {MAX_FILE_SIDE} (default 10 10 10)")
     parser.add_argument("--item-scale", type=int_at_most(MAX_FILE_SIDE), default=1,
                         help="item types {1..5}^3 times K (default 1)")
     parser.add_argument("--instances", type=int_at_most(MAX_INSTANCES), default=1000,

@@ -14,13 +14,25 @@ from typing import Any
 
 from cell.cli import seed_arg
 from cell.config import CellConfig, preset_names
-from cell.episode_config import ADAPTIVE, FIXED_BUFFER_MODES, EpisodeConfig, with_buffer
+from cell.episode_config import ADAPTIVE, FIXED_BUFFER_MODES, MAX_ITEMS_CAP, EpisodeConfig, with_buffer
 from cell.scene.catalog import catalog_names
 from cell.records import check_out_dir
-from cell.video import VideoSettings
+from cell.video import FPS_RANGE, PIXELS_RANGE, SPEED_RANGE, VideoSettings
+from policy.bounds import arg_type
 from policy.errors import InputError
 
 DEFAULT_BUDGET_FLAG = "default"  # `--deliberate` alone
+MAX_EPISODES = 100_000
+
+
+def count_arg(hi: int):
+    """argparse type for a count (episodes, items, workers): an integer in [1, hi], so 0 or
+    below is a one-line error naming the flag, exit 2."""
+    return arg_type(int, f"[1, {hi}]")
+
+
+episodes_arg = count_arg(MAX_EPISODES)
+max_items_arg = count_arg(MAX_ITEMS_CAP)  # the flag has no 0: leave it out for no cap
 
 
 def add_cell_arguments(parser: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
@@ -51,7 +63,8 @@ def add_episode_arguments(parser: argparse.ArgumentParser, grid: bool = False) -
     parser.add_argument("--seed", type=seed_arg, help="seed of the first episode (default 0)")
     parser.add_argument("--policy", help="packing policy: gopt (default), a heuristic name or a plug-in package.module:Name")
     parser.add_argument("--checkpoint", metavar="FILE", help="policy weights (default: the shipped ones)")
-    parser.add_argument("--max-items", type=int, metavar="K", help="stop after K items (default: no cap)")
+    parser.add_argument("--max-items", type=max_items_arg, metavar="K",
+                        help="stop after K items, K at least 1 (default: the config's, no cap)")
     parser.add_argument("--deliberate", nargs="?", const=DEFAULT_BUDGET_FLAG, default=None, metavar="K,M,D[,P]",
                         help="deliberate each decision of a learned policy with Monte-Carlo rollouts: its top K "
                              "actions, M futures of depth D drawn from the pile's catalog, where its top action's "
@@ -71,11 +84,12 @@ VIDEO_FLAGS = {"fps": "--fps", "size": "--size", "video_speed": "--video-speed"}
 
 def add_video_arguments(parser: argparse.ArgumentParser) -> None:
     d = VideoSettings()
-    parser.add_argument("--fps", type=float, help=f"video frame rate (default {d.fps:g})")
-    parser.add_argument("--size", type=int, nargs=2, metavar=("W", "H"),
-                        help=f"video size in pixels (default {d.width} {d.height})")
-    parser.add_argument("--video-speed", type=float,
-                        help=f"simulated seconds per video second (default {d.speed:g})")
+    parser.add_argument("--fps", type=arg_type(float, FPS_RANGE),
+                        help=f"video frame rate in {FPS_RANGE.text} (default {d.fps:g})")
+    parser.add_argument("--size", type=arg_type(int, PIXELS_RANGE), nargs=2, metavar=("W", "H"),
+                        help=f"video size in pixels, even, each in {PIXELS_RANGE.text} (default {d.width} {d.height})")
+    parser.add_argument("--video-speed", type=arg_type(float, SPEED_RANGE),
+                        help=f"simulated seconds per video second, in {SPEED_RANGE.text} (default {d.speed:g})")
 
 
 def video_settings(args: argparse.Namespace) -> VideoSettings:
@@ -125,8 +139,8 @@ def episode_config(args: argparse.Namespace, cell_config: CellConfig) -> Episode
 
 
 def positive_episodes(n: int) -> int:
-    if not 1 <= n <= 100_000:
-        raise InputError(f"episodes must be between 1 and 100000, got {n}")
+    if not 1 <= n <= MAX_EPISODES:
+        raise InputError(f"episodes must be between 1 and {MAX_EPISODES}, got {n}")
     return n
 
 

@@ -13,7 +13,9 @@ import sys
 
 from cell.cli import int_at_most
 from cell.commands.episode_args import DEFAULT_BUDGET_FLAG
-from policy.dataset import DEFAULT_DATASET, MAX_BIN_SCALE, MAX_BIN_SIDE, MAX_ITEM_SCALE, Dataset, load_dataset
+from policy.dataset import (
+    DEFAULT_DATASET, MAX_BIN_SCALE, MAX_BIN_SIDE, MAX_INSTANCES, MAX_ITEM_SCALE, Dataset, load_dataset,
+)
 from policy.errors import InputError
 from policy.evaluate import evaluate
 from policy.registry import POLICY_NAMES, make_deliberate, make_policy
@@ -34,7 +36,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                            "(the real cell: 80 52 30 --item-scale 3)")
     parser.add_argument("--item-scale", type=int_at_most(MAX_ITEM_SCALE), default=None,
                         help="with --bin-size: multiply every item by K")
-    parser.add_argument("--instances", type=int, default=None, help="evaluate the first N instances")
+    parser.add_argument("--instances", type=int_at_most(MAX_INSTANCES), default=None,
+                        help="evaluate the first N instances")
     parser.add_argument("--json", action="store_true", help="print the result as one JSON line")
     parser.add_argument("--deliberate", nargs="?", const=DEFAULT_BUDGET_FLAG, default=None, metavar="K,M,D[,P]",
                         help="deliberate each decision of a learned policy with Monte-Carlo rollouts: its top K "

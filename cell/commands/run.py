@@ -8,9 +8,9 @@ import sys
 from functools import partial
 from pathlib import Path
 
-from cell.cli import print_json
+from cell.cli import all_crashed, print_json
 from cell.commands.episode_args import (
-    add_episode_arguments, add_video_arguments, episode_config, load_cell_config, positive_episodes,
+    add_episode_arguments, add_video_arguments, episode_config, episodes_arg, load_cell_config, positive_episodes,
     video_flags_given, video_settings,
 )
 from cell.records import check_out_dir, format_summary, summarize
@@ -20,7 +20,7 @@ HELP = "run pick-and-pack episodes in the digital twin and record them"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--episodes", type=int, default=1, help="episodes, seeds seed .. seed+N-1 (default 1)")
+    parser.add_argument("--episodes", type=episodes_arg, default=1, help="episodes, seeds seed .. seed+N-1 (default 1)")
     parser.add_argument("--out", default="runs/latest", help="output folder (default runs/latest)")
     parser.add_argument("--video", action="store_true", help="also film each episode to DIR/episode_seed<S>.mp4")
     add_episode_arguments(parser)
@@ -52,4 +52,4 @@ def run(args: argparse.Namespace) -> int:
         print(f"video: {video_file(out, r['seed'])}", file=text)
     if args.json:
         print_json(summary)
-    return 0
+    return all_crashed("run", records)

@@ -9,8 +9,10 @@ import os
 import sys
 from pathlib import Path
 
-from cell.cli import print_json
-from cell.commands.episode_args import add_episode_arguments, episode_config, load_cell_config, positive_episodes
+from cell.cli import all_crashed, print_json
+from cell.commands.episode_args import (
+    MAX_EPISODES, add_episode_arguments, count_arg, episode_config, episodes_arg, load_cell_config, positive_episodes,
+)
 from cell.episode_config import ADAPTIVE
 from cell.records import check_out_dir
 from cell.sweep import BACKENDS, grid_jobs, run_jobs
@@ -25,8 +27,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--noise", default="nominal", metavar="N1,N2,...", help="noise profiles (default nominal)")
     parser.add_argument("--policies", metavar="P1,P2,...",
                         help="packing policies, each on the same seeds (default: the config's, gopt)")
-    parser.add_argument("--episodes", type=int, required=True, help="seeded episodes per buffer x noise")
-    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="parallel episodes (default: cores)")
+    parser.add_argument("--episodes", type=episodes_arg, required=True, help="seeded episodes per buffer x noise")
+    parser.add_argument("--workers", type=count_arg(MAX_EPISODES), default=os.cpu_count() or 1,
+                        help="parallel episodes (default: cores)")
     parser.add_argument("--oversubscribe", action="store_true",
                         help="run --workers as given even above this machine's cores (default: capped, with a warning)")
     parser.add_argument("--backend", choices=BACKENDS, default="local", help="local process pool or Ray")
@@ -109,4 +112,4 @@ def run(args: argparse.Namespace) -> int:
         finite = [{k: None if isinstance(v, float) and math.isnan(v) else v for k, v in r.items()} for r in rows]
         print_json({"out": str(out), "episodes": len(records), "crashed": sum(1 for r in records if r.get("error")),
                     "rows": finite})
-    return 0
+    return all_crashed("sweep", records)

@@ -47,7 +47,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=seed_arg)
     parser.add_argument("--threads", type=arg_type(int, "[1, 1024]"), help="torch CPU threads (e.g. 1 to leave a core free)")
     parser.add_argument("--eval-every", type=int, default=200_000, help="env steps between evaluations (0: none)")
-    parser.add_argument("--eval-instances", type=int, default=100, help="first N sequences of the test file")
+    parser.add_argument("--eval-instances", type=int, default=100,
+                        help="first N sequences of the test file (0: no evaluation)")
     parser.add_argument("--eval-dataset", type=Path, help="test file (default policy/data/rs10_test.npz)")
     parser.add_argument("--checkpoint-every", type=int, default=100_000, help="env steps between checkpoints")
     parser.add_argument("--resume", action="store_true", help="require an existing run in --out and continue it")
