@@ -11,7 +11,8 @@ move with what the simulator's truth says happened (judging only, after the fact
 - yaw: the placed box's yaw error with the predicted yaw sigma.
 For each it prints the share of realised errors beyond 3 predicted sigmas (a calibrated
 Gaussian estimate: 0.27%) and the RMS of error / sigma (calibrated: 1.0). With `--noise none`
-the centre's RMS error is the arm's own repeatability, the clearance's `motion_sigma_mm`.
+the centre's RMS error is the arm's own repeatability. The predicted sigmas come from the cell's calibration
+(`gopt-cell calibrate`, `cell/calibrations/`), so this is the check of that calibration too.
 
     .venv/bin/python -m benchmarks.clearance_calibration [--noise nominal,high] [--episodes 20]
         [--seed 0] [--cell PRESET] [--workers 2] [--out runs/clearance_calibration] [--json]

@@ -9,6 +9,8 @@ reported missing (0), as a real sensor reports out-of-range pixels.
 
 from __future__ import annotations
 
+import copy
+
 import cv2
 import mujoco
 import numpy as np
@@ -17,6 +19,7 @@ from perception.camera import DepthFrame, Intrinsics, Pose
 from policy.errors import InputError
 
 _GL_TO_CV = np.diag([1.0, -1.0, -1.0])
+HIDDEN_GROUP = 5  # the geom group the self-filter's own model puts every other geom in (not rendered)
 
 
 def camera_id(model: mujoco.MjModel, name: str) -> int:
@@ -44,21 +47,45 @@ class CameraRenderer:
     def __init__(self, model: mujoco.MjModel) -> None:
         self.model = model
         self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
+        # the self-filter's own model (the scene's with every geom but the given ones hidden)
+        # and its renderers, per geom set and image size
+        self._own_models: dict[tuple[int, ...], mujoco.MjModel] = {}
+        self._own_renderers: dict[tuple[tuple[int, ...], int, int], mujoco.Renderer] = {}
         self._option = mujoco.MjvOption()
         self._option.sitegroup[:] = 0  # sites are markers, not surfaces a sensor sees
         self._far = float(model.vis.map.zfar * model.stat.extent)
 
+    def _check_size(self, width: int, height: int) -> None:
+        g = self.model.vis.global_
+        if width > g.offwidth or height > g.offheight:
+            raise InputError(
+                f"camera image {width}x{height} exceeds the offscreen buffer "
+                f"{g.offwidth}x{g.offheight}; raise <visual><global offwidth offheight>"
+            )
+
     def _renderer(self, width: int, height: int) -> mujoco.Renderer:
         key = (width, height)
         if key not in self._renderers:
-            g = self.model.vis.global_
-            if width > g.offwidth or height > g.offheight:
-                raise InputError(
-                    f"camera image {width}x{height} exceeds the offscreen buffer "
-                    f"{g.offwidth}x{g.offheight}; raise <visual><global offwidth offheight>"
-                )
+            self._check_size(width, height)
             self._renderers[key] = mujoco.Renderer(self.model, height=height, width=width)
         return self._renderers[key]
+
+    def _own_renderer(self, geoms: np.ndarray, width: int, height: int) -> mujoco.Renderer:
+        """A renderer of a copy of the model in which only `geoms` are drawn: every other geom
+        goes to a group the option does not show (geom groups are drawing only; the copy is
+        never simulated, it is posed from the scene's data, i.e. the joints)."""
+        own = tuple(sorted(int(g) for g in np.asarray(geoms).ravel()))
+        key = (own, width, height)
+        if key not in self._own_renderers:
+            self._check_size(width, height)
+            if own not in self._own_models:
+                model = copy.copy(self.model)
+                others = np.ones(model.ngeom, dtype=bool)
+                others[list(own)] = False
+                model.geom_group[others] = HIDDEN_GROUP
+                self._own_models[own] = model
+            self._own_renderers[key] = mujoco.Renderer(self._own_models[own], height=height, width=width)
+        return self._own_renderers[key]
 
     def render(
         self, data: mujoco.MjData, camera: str, width: int, height: int, rgb: bool = False
@@ -84,21 +111,25 @@ class CameraRenderer:
 
     def silhouette(self, data: mujoco.MjData, camera: str, width: int, height: int, geoms: np.ndarray,
                    pad_px: int = 0) -> np.ndarray:
-        """(height, width) bool: the pixels where one of `geoms` is the nearest surface, widened
-        by `pad_px`. The robot's self-filter: it knows its joints and its own model, so it
-        knows where in a frame it sees itself (what it hides there stays unseen); a
-        self-filter pads its model, as the silhouette's edge pixels mix it with what is behind."""
-        r = self._renderer(width, height)
+        """(height, width) bool: the pixels `geoms` cover in `camera`'s view, rendered alone at the
+        pose `data` gives them, widened by `pad_px`. The robot's self-filter: it renders its own
+        model at its joint angles and knows nothing of the rest of the scene, so the mask is
+        where its model projects whether or not something stands between it and the camera
+        (what the robot hides stays unseen, and so do the pixels of whatever lies in front of
+        it there); a self-filter pads its model, as the silhouette's edge pixels mix it with
+        what is behind."""
+        r = self._own_renderer(geoms, width, height)
         r.update_scene(data, camera=camera_id(self.model, camera), scene_option=self._option)
         r.enable_segmentation_rendering()
         seg = r.render()
         r.disable_segmentation_rendering()
-        own = (seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)) & np.isin(seg[..., 0], geoms)
+        own = seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)  # only its geoms are drawn; the rest is background (-1)
         if not pad_px:
             return own
         return cv2.dilate(own.astype(np.uint8), np.ones((2 * pad_px + 1, 2 * pad_px + 1), np.uint8)).astype(bool)
 
     def close(self) -> None:
-        for r in self._renderers.values():
+        for r in (*self._renderers.values(), *self._own_renderers.values()):
             r.close()
         self._renderers.clear()
+        self._own_renderers.clear()

@@ -14,7 +14,7 @@ from typing import Any, MutableMapping, Sequence
 from policy.bounds import SEEDS, Interval, arg_type
 from policy.errors import InputError
 
-SUBCOMMANDS = ("eval", "train", "bench", "run", "sweep", "video", "scene", "dataset")
+SUBCOMMANDS = ("eval", "train", "bench", "run", "sweep", "video", "scene", "dataset", "calibrate")
 # what str.splitlines splits at, each to its escape
 _LINE_BREAKS = {ord(c): c.encode("unicode_escape").decode() for c in "\n\r\v\f\x1c\x1d\x1e\x85\u2028\u2029"}
 
@@ -73,7 +73,7 @@ def finite_float(lo: float, hi: float):
 
 
 # what renders (MuJoCo's off-screen GL): these commands, and these bench subjects
-RENDERING_COMMANDS = ("run", "sweep", "video")
+RENDERING_COMMANDS = ("run", "sweep", "video", "calibrate")
 RENDERING_BENCHES = ("episode", "video")
 GL_HELP = ("set MUJOCO_GL=egl (a GPU driver's or Mesa's libEGL) or MUJOCO_GL=osmesa (libOSMesa), "
            "with PYOPENGL_PLATFORM unset or the same, or run where a display is")

@@ -403,6 +403,9 @@ class CellConfig:
         pile = raw.get("pile")
         if isinstance(pile, dict) and isinstance(pile.get("catalog"), str) and is_catalog_file(pile["catalog"]):
             pile["catalog"] = str(Path(path).parent / pile["catalog"])  # a file is named relative to its config
+        clearance = raw.get("clearance")
+        if isinstance(clearance, dict) and isinstance(clearance.get("calibration"), str) and clearance["calibration"]:
+            clearance["calibration"] = str(Path(path).parent / clearance["calibration"])  # likewise
         return _merge(base or cls(), raw, "")
 
     @classmethod

@@ -36,6 +36,7 @@ from cell.records import EpisodeRecord, Failure, Stat, provenance
 from cell.robot.payload import measured_payload
 from cell.sim import Cell, Grasp, TrueBox, instability
 from cell.planning.clearance import Fit, PlacedBox, SideSigmas, Sides, fit_in_footprint, inflation, side_sigmas
+from cell.planning.calibration import Calibration, calibration_path, load_calibration
 from cell.planning.futures import future_item_cells
 from cell.planning.support import stands, support_map
 from cell.video import EpisodeRecorder, VideoOutput, VideoSettings
@@ -121,6 +122,10 @@ class Episode:
             # (torch's default pool of every core ran a batch-of-one forward 100x slower here)
             sys.modules["torch"].set_num_threads(1)
         self.noise = SensorNoise(noise_profile(cfg.noise), np.random.default_rng((cfg.seed, NOISE_STREAM)))
+        # the adaptive clearance's error estimate: the cell's own calibration (`gopt-cell calibrate`),
+        # the file given or the shipped one of this cell preset and noise profile's name
+        self.calibration: Calibration | None = None if cfg.buffer_mode != ADAPTIVE else load_calibration(
+            calibration_path(cell_config.clearance.calibration, cell_config.preset, cfg.noise))
         self.station_tcp = np.zeros(3)  # where the TCP held the last box measured
         self.station: StationCorrection | None = None  # what the station's check on the cup saw
         self.station_check: dict[str, Any] = {}  # ... as the record states it
@@ -351,8 +356,9 @@ class Episode:
         """The adaptive clearance's error estimate for the box in hand (None: a fixed buffer)."""
         if self.cfg.buffer_mode != ADAPTIVE:
             return None
-        # what the cameras' calibration reported: its residuals are the noise profile's extrinsic sigmas
-        return side_sigmas(m, self.noise.cfg, self.face_distance(m), noisy_heightmap, self.cell_config.clearance,
+        assert self.calibration is not None
+        # what the cell measured of itself (cell.planning.calibration), never the noise generator's settings
+        return side_sigmas(m, self.calibration, self.face_distance(m), noisy_heightmap, self.cell_config.clearance,
                            station_checked=self.station is not None)
 
     def planned_sizes(self, m: BoxMeasurement, sigmas: SideSigmas | None) -> list[tuple[float, float]]:

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any, Iterable, Sequence
 
 from cell.code_identity import code_identity
+from cell.planning.calibration import calibration_provenance
 from policy.errors import InputError
 
 FAILURE_KINDS = ("collision", "toppled", "displaced", "outside", "dropped", "ik")
@@ -78,6 +79,9 @@ class EpisodeRecord:
     catalog_sha256: str = ""
     cell_preset: str = ""  # the shipped cell preset, "default" for the default cell
     deliberate: str = ""  # the deliberation budget "K,M,D[,P]" over the policy's choices, "" for none
+    # the calibration the adaptive clearance sized from (cell.planning.calibration): {"file": ..., "sha256": ...}
+    # (a shipped file named from the package root), "" for a fixed buffer
+    calibration: dict[str, str] | str = ""
     # every cell parameter that differs from the default cell's (the preset's and a --config
     # file's alike; the episode table aside, the fields above state it), dotted path -> value
     config_changes: dict[str, Any] = field(default_factory=dict)
@@ -110,14 +114,16 @@ class EpisodeRecord:
 
 def provenance(cell_config: Any, cfg: Any, checkpoint_sha256: str) -> dict[str, Any]:
     """What made an episode, as its record states it: buffer mode, deliberation, weights,
-    catalog, preset, every cell parameter set away from the default cell, and the code
-    (`commit`: version, git commit, dirty flag). The sweep key hashes all of it."""
+    catalog, preset, every cell parameter set away from the default cell, the code
+    (`commit`: version, git commit, dirty flag) and the adaptive clearance's calibration file
+    (`calibration`: its name and sha256). The sweep key hashes all of it."""
     catalog = cell_config.pile.load_catalog()
     changes = {k: v for k, v in changed_fields(cell_config, type(cell_config)()).items()
                if not k.startswith("episode.") and k != "preset"}
     return {"buffer_mode": cfg.buffer_mode, "deliberate": cfg.deliberate, "checkpoint_sha256": checkpoint_sha256,
             "catalog": catalog.name, "catalog_sha256": catalog.sha256, "cell_preset": cell_config.preset or "default",
-            "config_changes": changes, "commit": code_identity()}
+            "config_changes": changes, "commit": code_identity(),
+            "calibration": calibration_provenance(cell_config, cfg)}
 
 
 def changed_fields(config: Any, default: Any, prefix: str = "") -> dict[str, Any]:

@@ -9,11 +9,12 @@ import math
 import numpy as np
 import pytest
 
+from cell.planning.calibration import Calibration
 from cell.planning.clearance import (
     ClearanceConfig, Facing, PlacedBox, SideSigmas, clearance, fit_in_footprint, inflation, room, side_sigmas,
 )
 from perception.measure import BoxMeasurement
-from perception.noise import HIGH, NOMINAL, NoiseConfig
+from perception.noise import NOMINAL
 from policy.errors import InputError
 from policy.observation import Placement, build_observation, decode_action
 from tests.cli_helpers import cli_rejection
@@ -116,12 +117,17 @@ def test_a_rotated_plan_takes_the_length_sides_sigma_along_y():
     assert fit.needed.as_list() == pytest.approx([0.006, 0.0, 0.003, 0.0])
 
 
+# what `gopt-cell calibrate` measures of a cell (cell.planning.calibration)
+CALIBRATED = Calibration(placed_centre_mm=0.4, placed_yaw_deg=0.3, station_shift_mm=1.0, station_tilt_mm_per_m=1.75)
+
+
 def test_a_noisier_measurement_and_a_poorer_calibration_ask_for_more():
     cfg = ClearanceConfig()
-    base = side_sigmas(measured(), NOMINAL, 0.35, False, cfg)
-    rough = side_sigmas(measured(edge_sigma=0.002), NOMINAL, 0.35, False, cfg)
-    poor = side_sigmas(measured(), HIGH, 0.35, False, cfg)
-    noisy_map = side_sigmas(measured(), NOMINAL, 0.35, True, cfg)
+    base = side_sigmas(measured(), CALIBRATED, 0.35, False, cfg, station_checked=True)
+    rough = side_sigmas(measured(edge_sigma=0.002), CALIBRATED, 0.35, False, cfg, station_checked=True)
+    poor = side_sigmas(measured(), dataclasses.replace(CALIBRATED, placed_centre_mm=1.2, placed_yaw_deg=0.6), 0.35,
+                       False, cfg, station_checked=True)
+    noisy_map = side_sigmas(measured(), CALIBRATED, 0.35, True, cfg, station_checked=True)
     for other in (rough, poor):
         assert other.across_length > base.across_length and other.across_width > base.across_width
     # a noisy heightmap places the edges no placed box explains less well
@@ -129,20 +135,40 @@ def test_a_noisier_measurement_and_a_poorer_calibration_ask_for_more():
     assert all(a > b for a, b in zip(inflation(noisy_map, cfg), inflation(base, cfg)))
     # the yaw error moves a side's ends by half the other side: the long sides move more
     assert base.across_width > base.across_length
-    perfect = side_sigmas(measured(edge_sigma=0.0), NoiseConfig(), 0.35, False,
-                          ClearanceConfig(motion_sigma_mm=0.0, motion_yaw_sigma_deg=0.0, registration_sigma_mm=0.0,
-                                          carry_sigma_mm=0.0))
+    perfect = side_sigmas(measured(edge_sigma=0.0), Calibration(), 0.35, False,
+                          ClearanceConfig(registration_sigma_mm=0.0, carry_sigma_mm=0.0), station_checked=True)
     assert perfect.across_length == perfect.across_width == 0.0
-    # hand-worked centre: 0.4 mm motion, 1 mm translation, 0.35 m x 0.1 deg rotation; checked: 0.15 mm left
-    assert base.centre == pytest.approx(math.sqrt(0.0004**2 + 0.001**2 + (0.35 * math.radians(0.1)) ** 2))
-    checked = side_sigmas(measured(), HIGH, 0.35, False, cfg, station_checked=True)
-    assert checked.centre == pytest.approx(math.hypot(0.0004, 0.00015))
-    # the yaw: the calibration's turn, the arm's, and 0.4 of the cup's seal yaw error
-    assert base.yaw == pytest.approx(math.radians(math.sqrt(0.1**2 + 0.2**2 + (0.4 * 0.5) ** 2)))
+    # the centre and the yaw are the calibration's; a box measured without the station's check
+    # adds the station's own error at the box face's distance (1 mm and 0.35 m x 1.75 mm/m)
+    assert base.centre == pytest.approx(0.0004)
+    assert base.yaw == pytest.approx(math.radians(0.3))
+    unchecked = side_sigmas(measured(), CALIBRATED, 0.35, False, cfg, station_checked=False)
+    assert unchecked.centre == pytest.approx(math.sqrt(0.0004**2 + 0.001**2 + (0.35 * 0.00175) ** 2))
+    # ... unless the calibration was measured without it: then its placed centre has it already
+    measured_unchecked = dataclasses.replace(CALIBRATED, station_checked=False)
+    assert side_sigmas(measured(), measured_unchecked, 0.35, False, cfg).centre == pytest.approx(0.0004)
+    # a side: the centre, half the measured length's error, the yaw's turn of the other half, the sway
+    half_width = 0.03
+    assert base.across_length == pytest.approx(math.sqrt(0.0004**2 + 0.0003**2 / 2 + (half_width * math.radians(0.3)) ** 2
+                                                         + 0.0004**2))
     grow = inflation(base, cfg)
     assert grow == pytest.approx((3 * math.hypot(base.across_length, base.registration),
                                   3 * math.hypot(base.across_width, base.registration)))
     assert clearance(base.across_length, Facing(0.0, 0.0), cfg) == pytest.approx(3 * base.across_length)
+
+
+def test_side_sigmas_sizes_from_the_cells_calibration_not_the_noise_generators_settings():
+    """The adaptive clearance never sees a noise profile's sigmas, which a real cell does not know."""
+    import inspect
+    import typing
+
+    from cell.planning import clearance as module
+
+    hints = typing.get_type_hints(module.side_sigmas)
+    assert hints["cal"] is Calibration
+    assert "NoiseConfig" not in inspect.getsource(module) and not hasattr(module, "NoiseConfig")
+    with pytest.raises(TypeError, match="calibration"):
+        side_sigmas(measured(), NOMINAL, 0.35, False, ClearanceConfig())
 
 
 def test_the_inflated_item_goes_through_the_placement_generator_and_lands_where_intended():
@@ -171,8 +197,10 @@ def test_the_inflated_item_goes_through_the_placement_generator_and_lands_where_
 def test_clearance_values_are_checked():
     with pytest.raises(InputError, match="risk_sigmas"):
         ClearanceConfig(risk_sigmas=-1.0)
-    with pytest.raises(InputError, match="motion_sigma_mm"):
-        ClearanceConfig(motion_sigma_mm=float("nan"))
+    with pytest.raises(InputError, match="carry_sigma_mm"):
+        ClearanceConfig(carry_sigma_mm=float("nan"))
+    with pytest.raises(InputError, match="calibration"):
+        ClearanceConfig(calibration="no/such/calibration.toml")
 
 
 @pytest.mark.parametrize("argv, words", [
@@ -224,6 +252,13 @@ def test_an_adaptive_episode_puts_each_true_box_where_its_fit_intended():
                                                      max_items=3, seed=1)).to_dict()
     assert record["buffer_mode"] == "adaptive" and record["items_packed"] == 3 and not record["failures"]
     assert set(record["station_check"]) == {"shift_mm", "tilt_mm_per_m"}
+    # no file given: the shipped calibration of the default cell under `nominal`, named from the package root
+    from cell.planning.calibration import load_calibration, shipped_path
+    from policy.files import sha256_file
+
+    shipped = shipped_path("", "nominal")
+    assert record["calibration"] == {"file": "cell/calibrations/default_nominal.toml", "sha256": sha256_file(shipped)}
+    assert record["items"][0]["sigma_mm"]["centre"] == pytest.approx(load_calibration(shipped).placed_centre_mm, abs=1e-3)
     for item in record["items"]:
         assert item["placement_error_mm"] < 2.0
         assert all(c >= n - 1e-3 for c, n in zip(item["clearance_mm"], item["needed_mm"]) if n > 0)

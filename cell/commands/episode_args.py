@@ -45,6 +45,10 @@ def add_cell_arguments(parser: argparse.ArgumentParser | argparse._ArgumentGroup
     parser.add_argument("--buffer-mode", choices=FIXED_BUFFER_MODES,
                         help="per_side: the buffer on every side of a box; gap: neighbours stand the buffer apart "
                              "(default: the config's, per_side)")
+    parser.add_argument("--calibration", metavar="FILE.toml",
+                        help="the cell's calibration for --buffer-cm adaptive, made by `gopt-cell calibrate` "
+                             "(default: the config's [clearance] calibration, else the shipped one of the cell "
+                             "preset and noise profile, cell/calibrations/)")
 
 
 def buffer_arg(text: str) -> float | str:
@@ -106,7 +110,7 @@ def video_flags_given(args: argparse.Namespace) -> list[str]:
 
 
 def load_cell_config(args: argparse.Namespace) -> CellConfig:
-    """The preset (`--cell`), the config file over it, then `--catalog` over both."""
+    """The preset (`--cell`), the config file over it, then `--catalog` and `--calibration` over both."""
     cell = getattr(args, "cell", None)
     config = CellConfig.from_preset(cell) if cell else CellConfig()
     if getattr(args, "config", None):
@@ -114,6 +118,9 @@ def load_cell_config(args: argparse.Namespace) -> CellConfig:
     catalog = getattr(args, "catalog", None)
     if catalog is not None:  # the pile's catalog checked against this cell's bin and cup
         config = dataclasses.replace(config, pile=dataclasses.replace(config.pile, catalog=catalog))
+    calibration = getattr(args, "calibration", None)
+    if calibration is not None:  # read and checked here (ClearanceConfig): a bad file is one line, exit 2
+        config = dataclasses.replace(config, clearance=dataclasses.replace(config.clearance, calibration=calibration))
     return config
 
 
@@ -130,11 +137,15 @@ def episode_config(args: argparse.Namespace, cell_config: CellConfig) -> Episode
         cfg = dataclasses.replace(cfg, deliberate=str(budget))
     buffer, mode = getattr(args, "buffer_cm", None), getattr(args, "buffer_mode", None)
     if buffer is not None:
-        return with_buffer(cfg, buffer, mode)
-    if mode is not None:
+        cfg = with_buffer(cfg, buffer, mode)
+    elif mode is not None:
         if cfg.buffer_mode == ADAPTIVE:
             raise InputError(f"the config's buffer is adaptive; --buffer-mode {mode} needs --buffer-cm too")
-        return dataclasses.replace(cfg, buffer_mode=mode)
+        cfg = dataclasses.replace(cfg, buffer_mode=mode)
+    if cfg.buffer_mode == ADAPTIVE:  # its calibration (the file given or the shipped one) must be there
+        from cell.planning.calibration import calibration_path, load_calibration
+
+        load_calibration(calibration_path(cell_config.clearance.calibration, cell_config.preset, cfg.noise))
     return cfg
 
 

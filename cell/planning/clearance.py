@@ -6,15 +6,15 @@ than one measured to four. Here each side of a planned footprint that faces a wa
 surface above the box's resting height within reach, gets `risk_sigmas` times the predicted
 error of that side's position; a side facing free space gets none.
 
-The prediction uses only what the robot knows (never the simulator's truth):
-- `motion_sigma_mm`: where the arm puts a box it knows perfectly (repeatability, release);
-  measured with perfect sensing by `benchmarks/clearance_calibration.py`;
-- the station camera's calibration as its report states it (the noise profile's extrinsic
-  residuals, `perception.noise`): its translation, and its rotation times the distance from
-  the camera to the box's bottom face, move the measured in-hand offset; its rotation is
-  the measured yaw's error, which moves a side's ends by half the other side's length. Where
-  the station checked itself on the empty cup (`perception.station_check`), what that check
-  leaves (`checked_station_sigma_mm`) replaces the offset's part;
+The prediction uses only what the robot knows (never the simulator's truth, nor the noise
+generator's settings):
+- the cell's calibration (`cell.planning.calibration`, made by `gopt-cell calibrate`): where
+  its placed boxes settled, as its packing camera saw them, against where it aimed them (the
+  centre and the yaw; the arm, the in-hand offset the station's check leaves, the release);
+  and the station camera's own calibration error, seen on the empty cup, which moves the
+  measured in-hand offset by its shift plus its tilt times the distance from the camera to
+  the box's bottom face where the station did not check itself
+  (`perception.station_check`); the yaw's error moves a side's ends by half the other side;
 - the measurement's own fit: the scatter of the silhouette's edge points around the fitted
   rectangle (`BoxMeasurement.edge_sigma`); a side sits half a length error off;
 - the carried box's sway on the cup while it comes down (`carry_sigma_mm`);
@@ -34,8 +34,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cell.planning.calibration import Calibration, load_calibration
 from perception.measure import BoxMeasurement
-from perception.noise import NoiseConfig
 from policy.bounds import check_fields, within
 from policy.observation import Placement
 
@@ -45,22 +45,20 @@ class ClearanceConfig:
     """The `[clearance]` table: how `buffer_mode = "adaptive"` sizes each side's margin."""
 
     risk_sigmas: float = within(3.0, "(0, 10]")  # clearance = this many predicted sigmas (3: 0.13 % per side past it)
-    # measured by benchmarks/clearance_calibration.py (docs/adaptive-clearance.md): with the
-    # station's check the placed centre's error is the same 0.4 mm RMS per axis under `none`,
-    # `nominal` and `high`; the placed yaw's error grows with the cup's seal yaw error
-    motion_sigma_mm: float = within(0.4, "[0, 10]")  # placement error per axis with perfect sensing
-    motion_yaw_sigma_deg: float = within(0.2, "[0, 10]")  # yaw error of the placed box with perfect sensing
-    pick_yaw_share: float = within(0.4, "[0, 10]")  # ... plus this share of the profile's pick_yaw_sigma_deg
-    checked_station_sigma_mm: float = within(0.15, "[0, 10]")  # the offset's error left by the station's check
+    # the cell's calibration file (`gopt-cell calibrate`; relative to the config file it is
+    # written in); "": the shipped one of the cell preset and the noise profile (cell/calibrations/)
+    calibration: str = ""
     # the carried box sways on the cup while it comes down (the weld gives): its bottom moved up
     # to 1.2 mm in the TCP frame over 4 ideal-sensing cycles of the paper preset (about 3 sigma);
-    # a side's error while descending, not the settled box's
+    # a side's error while descending, not the settled box's (the calibration sees only that)
     carry_sigma_mm: float = within(0.4, "[0, 10]")
     registration_sigma_mm: float = within(0.5, "[0, 10]")  # a heightmap edge's position, per axis, after rim registration
     noisy_registration_sigma_mm: float = within(1.5, "[0, 10]")  # ... on a heightmap that read noisy
 
     def __post_init__(self) -> None:
         check_fields(self, "clearance")
+        if self.calibration:
+            load_calibration(self.calibration)  # a bad file is one line now, not in an episode
 
 
 @dataclass(frozen=True)
@@ -82,15 +80,18 @@ class SideSigmas:
         return (self.across_width, self.across_length) if rotated else (self.across_length, self.across_width)
 
 
-def side_sigmas(m: BoxMeasurement, told: NoiseConfig, camera_distance_m: float, noisy_heightmap: bool,
+def side_sigmas(m: BoxMeasurement, cal: Calibration, camera_distance_m: float, noisy_heightmap: bool,
                 cfg: ClearanceConfig, station_checked: bool = False) -> SideSigmas:
-    """The predicted error of each side of the measured box once placed (see the module)."""
-    rot = math.radians(told.extrinsic_rot_sigma_deg)
+    """The predicted error of each side of the measured box once placed (see the module), from
+    the cell's calibration `cal`."""
+    if not isinstance(cal, Calibration):
+        raise TypeError(f"side_sigmas sizes from the cell's calibration (cell.planning.calibration.Calibration), "
+                        f"got {type(cal).__name__}")
     registration = 1e-3 * (cfg.noisy_registration_sigma_mm if noisy_heightmap else cfg.registration_sigma_mm)
-    offset = (1e-3 * cfg.checked_station_sigma_mm if station_checked
-              else math.hypot(told.extrinsic_trans_sigma_m, camera_distance_m * rot))
-    centre = math.hypot(1e-3 * cfg.motion_sigma_mm, offset)
-    yaw = math.hypot(rot, math.radians(cfg.motion_yaw_sigma_deg), cfg.pick_yaw_share * math.radians(told.pick_yaw_sigma_deg))
+    centre = 1e-3 * cal.placed_centre_mm
+    if cal.station_checked and not station_checked:  # measured with the check; this box went without it
+        centre = math.hypot(centre, cal.offset_unchecked_m(camera_distance_m))
+    yaw = math.radians(cal.placed_yaw_deg)
     edge = m.edge_sigma  # one side's fit; a side sits half a length error off, the length's error is two sides'
     carry = 1e-3 * cfg.carry_sigma_mm
 
