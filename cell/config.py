@@ -227,9 +227,43 @@ class MotionConfig:
     path_step: float = within(0.01, "[0.0005, 0.2]")  # m between IK samples on Cartesian segments
     collision_margin: float = within(0.004, "[0, 0.05]")  # tool and wrist to bin walls in IK
     max_placement_force: float = within(40.0, "(0, 10000]")  # N carried box against anything while placing -> collision
+    # the set-down feels its way (`Cell.place`): below the highest surface the packing camera saw
+    # within `slow_margin` of the footprint the box goes down at `approach_speed`, the wrist
+    # sensor guarding the whole way from the rim; a contact this far or less above the plan is
+    # the support (the box is let go there), one higher met something else: the box is lifted,
+    # moved `set_down_shift` away from where the wrist felt it and lowered once more
+    set_down_tolerance: float = within(0.01, "[0, 0.1]")
+    # from `touch_distance` over the plan on, the set-down feels for its support at `touch_speed`:
+    # the wrist's reading is filtered and late, and at `approach_speed` a box stood on the bin's
+    # floor with up to 32 N before the guard stopped it
+    touch_distance: float = within(0.005, "[0, 0.1]")
+    touch_speed: float = within(0.03, "[0.001, 1]")
+    set_down_shift: float = within(0.005, "[0, 0.05]")  # m
+    slow_margin: float = within(0.02, "[0, 0.2]")  # m around the footprint
+    # m below the plan a set-down searches for its support (never below the packing bin's
+    # floor): the map's occlusion bound reads surfaces too high, the box then rests lower
+    set_down_search: float = within(0.3, "[0, 1]")
 
     def __post_init__(self) -> None:
         check_fields(self, "motion")
+
+
+@dataclass(frozen=True)
+class JudgeConfig:
+    """The `[judge]` table: what the simulator's truth calls a failure or a dangerous move, beyond
+    the `[episode]` table's tilt, displacement and rim limits."""
+
+    # a settled box whose bottom-face centre ended further than this (plan view) from where the
+    # robot aimed it, or turned past `misplaced_yaw_deg` (modulo its footprint's symmetry), is
+    # `misplaced`: it slid off its support or was knocked round
+    misplaced_mm: float = within(20.0, "(0, 1000]")
+    misplaced_yaw_deg: float = within(10.0, "(0, 90]")
+    # N: a carrying move (a placement, a put-back) whose box met anything harder than this
+    # without failing counts as a dangerous operation (RoboBPP's execution metric)
+    dangerous_force_n: float = within(20.0, "(0, 10000]")
+
+    def __post_init__(self) -> None:
+        check_fields(self, "judge")
 
 
 @dataclass(frozen=True)
@@ -369,6 +403,7 @@ class CellConfig:
     perception: PerceptionConfig = field(default_factory=PerceptionConfig)
     episode: EpisodeConfig = field(default_factory=EpisodeConfig)  # the base `--flags` override
     clearance: ClearanceConfig = field(default_factory=ClearanceConfig)  # buffer_mode = "adaptive"
+    judge: JudgeConfig = field(default_factory=JudgeConfig)  # what the truth calls misplaced or dangerous
 
     def __post_init__(self) -> None:
         s, pile = self.suction, self.pile

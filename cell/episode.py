@@ -30,11 +30,11 @@ from tqdm import tqdm
 from cell.cameras import CameraRenderer
 from cell.config import CellConfig
 from cell.episode_config import ADAPTIVE, EpisodeConfig, describe_buffer, inflated, to_cells
-from cell.failures import OUTCOME_KINDS, judge_placement
-from cell.ground_truth import true_heightmap, true_utilization
+from cell.failures import OUTCOME_KINDS, axis_yaw_error, judge_placement
+from cell.ground_truth import fits_on_truth, true_heightmap, true_utilization
 from cell.records import EpisodeRecord, Failure, Stat, provenance
 from cell.robot.payload import measured_payload
-from cell.sim import Cell, Grasp, TrueBox, instability
+from cell.sim import Cell, Grasp, instability
 from cell.planning.clearance import Fit, PlacedBox, SideSigmas, Sides, fit_in_footprint, inflation, side_sigmas
 from cell.planning.calibration import Calibration, calibration_path, load_calibration
 from cell.planning.futures import future_item_cells
@@ -86,11 +86,13 @@ def _mm(x: float) -> float:
     return round(1000.0 * float(x), 3)
 
 
-def _axis_yaw_error(planned: float, true_box: TrueBox) -> float:
-    """Degrees between the planned and the true yaw of the box's long footprint axis."""
-    true_long = true_box.yaw + (0.0 if true_box.footprint[0] >= true_box.footprint[1] else np.pi / 2)
-    d = (true_long - planned + np.pi / 2) % np.pi - np.pi / 2
-    return round(float(np.rad2deg(abs(d))), 3)
+def heightmap_errors(error: np.ndarray) -> dict[str, float]:
+    """A measured map against the truth (`error`: measured - true, m per cell), in mm: the
+    absolute error's mean and max, and over- and under-reads apart (cells read too high lose
+    space; cells read too low put boxes into what is there)."""
+    over, under = np.maximum(error, 0.0), np.maximum(-error, 0.0)
+    return {"mean": _mm(np.abs(error).mean()), "max": _mm(np.abs(error).max()), "over_mean": _mm(over.mean()),
+            "over_p95": _mm(np.percentile(over, 95)), "over_max": _mm(over.max()), "under_max": _mm(under.max())}
 
 
 @dataclass(frozen=True)
@@ -161,6 +163,11 @@ class Episode:
         self.later: list[tuple[np.ndarray, float]] = []  # faces left for later (Episode.pick): (point, radius)
         self.attempts: list[dict[str, str]] = []  # the item's failed pick attempts before the box in hand
         self.plans_rejected = 0  # the policy's choices the cell's support check vetoed, all items
+        # execution metrics (RoboBPP's Execution level): placements that moved an earlier box,
+        # carrying moves (placements, put-backs) and those of them that met something hard
+        self.collapsed = self.moves = self.dangerous_ops = 0
+        self.false_no_fit: bool | None = None  # set where the episode ends no_fit (judged on the truth)
+        self.item_started = (0.0, 0.0)  # sim time and TCP path when the item in hand was started
 
     # ------------------------------------------------------------------ sensing
     def look(self, camera: str, self_filter: bool = False) -> DepthFrame:
@@ -238,8 +245,10 @@ class Episode:
                 f"{1000 * self.frame.inner_size[2]:.0f} mm deep")
             self.attempts.append({"kind": "unmeasurable" if not m.ok else "too_tall", "detail": why[:MAX_DETAIL]})
             failure = self.cell.put_back(picked.point, picked.tool_yaw)
+            self.carried(self.cell.put_back_force)
             if failure:
-                self.failures.append(Failure(len(self.items), "ik", f"put back: {failure}"))
+                kind, detail = failure
+                self.failures.append(Failure(len(self.items), OUTCOME_KINDS[kind], f"put back: {detail}"))
                 return None, None, "failure"
             self.cell.park()
             failed.append(picked.face)
@@ -418,7 +427,42 @@ class Episode:
             obs, vetoed = replace(obs, action_mask=mask), vetoed + 1
         return obs, None, vetoed
 
+    def in_footprint(self, target: np.ndarray, p: Placement, heightmap: np.ndarray, box_xy: tuple[float, float]) -> np.ndarray:
+        """`target` (world, the box's bottom centre) moved back, where the map shows something
+        standing higher than the box's bottom right beyond a side of its planned footprint
+        `p`, until the box is inside the footprint on that side: the wall clearance takes only
+        the footprint's slack there (boxes 2 mm under whole cells held 4 mm off a wall reached
+        into their neighbours' cells, and at buffer 0 came down on their top edges)."""
+        c, out = self.frame.cell, np.array(target, dtype=float)
+        lo = self.frame.origin[:2] + c * np.array([p.x, p.y])
+        hi = lo + c * np.array([p.l, p.w])
+        L, W = heightmap.shape
+        beyond = {(0, -1): heightmap[p.x - 1, p.y:p.y + p.w] if p.x > 0 else None,
+                  (0, 1): heightmap[p.x + p.l, p.y:p.y + p.w] if p.x + p.l < L else None,
+                  (1, -1): heightmap[p.x:p.x + p.l, p.y - 1] if p.y > 0 else None,
+                  (1, 1): heightmap[p.x:p.x + p.l, p.y + p.w] if p.y + p.w < W else None}
+        for (axis, side), strip in beyond.items():
+            if strip is None or strip.max() <= p.z:
+                continue
+            half = box_xy[axis] / 2
+            out[axis] = max(out[axis], lo[axis] + half) if side < 0 else min(out[axis], hi[axis] - half)
+        return out
+
+    def surfaces_beside(self, heightmap: np.ndarray, p: Placement) -> list[float]:
+        """World z of each surface in `heightmap` within `motion.slow_margin` of the footprint
+        `p` and higher than its plan: heights where the set-down may meet something."""
+        c = self.frame.cell
+        grow = math.ceil(self.cell_config.motion.slow_margin / c - 1e-9)
+        window = heightmap[max(p.x - grow, 0):p.x + p.l + grow, max(p.y - grow, 0):p.y + p.w + grow]
+        return [float(self.frame.origin[2] + c * h) for h in np.unique(window) if h > p.z]
+
     # ------------------------------------------------------------------ judging
+    def carried(self, max_force: float, failed: bool = False) -> None:
+        """Count a carrying move (a placement, a put-back) for the execution metrics: one whose
+        box met anything harder than `judge.dangerous_force_n` and did not fail is dangerous."""
+        self.moves += 1
+        self.dangerous_ops += not failed and max_force > self.cell_config.judge.dangerous_force_n
+
     def show_status(self, item: int) -> None:
         """The video's text overlay: item count, true utilization so far, failures."""
         if self.recorder is None:
@@ -443,6 +487,7 @@ class Episode:
     # ------------------------------------------------------------------ one item
     def step(self, item: int) -> str | None:
         """Handle one item; the reason the episode ends, or None to go on."""
+        self.item_started = (float(self.cell.data.time), self.cell.tcp_path_m)
         box, m, why = self.pick_and_measure()
         if box is None:
             return why
@@ -451,7 +496,8 @@ class Episode:
         hm = build_heightmap(packing, self.grid, self.heightmap_config)
         if not hm.ok:
             return f"no_heightmap: {hm.reason}"
-        hm_err = np.abs(hm.heightmap * self.frame.cell - true_heightmap(self.cell.true_boxes(), self.frame))
+        truth = true_heightmap(self.cell.true_boxes(), self.frame)
+        hm_err = hm.heightmap * self.frame.cell - truth  # signed: over-reads cost space, under-reads boxes
         planned_on = close_gaps(hm.heightmap, self.heightmap_config.close_gaps_cells, self.bin_size[2])
         sigmas, vetoed = self.sigmas(m, hm.noisy), 0
         for size in self.planned_sizes(m, sigmas):
@@ -467,15 +513,19 @@ class Episode:
             chosen = None if plan is None else (plan.placement.x, plan.placement.y, plan.placement.l, plan.placement.w)
             self.recorder.set_plan(packing[0].depth, planned_on, self.bin_size[2], obs.ems_raw[: obs.n_ems], chosen)
         if plan is None:
+            if not vetoed:  # judged on the truth: would the same item have fitted the true surface?
+                self.false_no_fit = fits_on_truth(truth, self.frame, self.item_cells(self.planned_sizes(m, sigmas)[0], m))
             return "no_stable_fit" if vetoed else "no_fit"
         before = {j: self.cell.true_box(j).pos.copy() for j in self.placed}
         # measure_box's yaw is in the cup's xy plane, whose y axis is the world's yaw - 90 deg
         grasp = Grasp(offset=np.array([m.offset[0], m.offset[1], m.height]), yaw=-m.yaw, footprint=(m.length, m.width))
-        target = self.cell.off_the_walls(plan.target, plan.yaw, grasp)
-        outcome = self.cell.place(target, plan.yaw, grasp)
-        if outcome.failure == "ik":  # the box is still in the hand: not placed, nothing to judge
-            self.failures.append(Failure(item, "ik", f"place: {outcome.detail}"))
+        target = self.in_footprint(self.cell.off_the_walls(plan.target, plan.yaw, grasp), plan.placement, planned_on,
+                                   (m.width, m.length) if plan.placement.rotated else (m.length, m.width))
+        outcome = self.cell.place(target, plan.yaw, grasp, seen=self.surfaces_beside(planned_on, plan.placement))
+        if outcome.failure in ("ik", "set_down"):  # the box is still in the hand: not placed, nothing to judge
+            self.failures.append(Failure(item, OUTCOME_KINDS[outcome.failure], f"place: {outcome.detail}"))
             return "failure"
+        self.carried(outcome.max_contact_force, failed=outcome.failure is not None)
         self.cell.settle(self.cfg.settle_s)
         self.placed.append(box)
         c, (bx, by) = self.frame.cell, ((m.width, m.length) if plan.placement.rotated else (m.length, m.width))
@@ -485,7 +535,10 @@ class Episode:
         final = self.cell.true_box(box)
         failures = [Failure(item, OUTCOME_KINDS[outcome.failure], outcome.detail)] if outcome.failure else []
         neighbours = {j: self.cell.true_box(j) for j in before}
-        failures += judge_placement(item, final, before, neighbours, self.frame, self.cfg)
+        failures += judge_placement(item, final, before, neighbours, self.frame, self.cfg, (target, plan.yaw),
+                                    self.cell_config.judge)
+        # an earlier box moved or tilted past the limits by this placement: a collapse (RoboBPP)
+        self.collapsed += any(f.kind in ("displaced", "toppled") and f.detail.startswith("box ") for f in failures)
         self.failures += failures
         true_dims = (max(truth_in_hand.footprint), min(truth_in_hand.footprint), truth_in_hand.height)
         self.items.append({
@@ -503,8 +556,9 @@ class Episode:
             "plan": {k: getattr(plan.placement, k) for k in ("x", "y", "z", "rotated")},
             "target_mm": [_mm(v) for v in target], "final_mm": [_mm(v) for v in final.bottom_center],
             "placement_error_mm": _mm(np.linalg.norm(final.bottom_center[:2] - target[:2])),
-            "yaw_error_deg": _axis_yaw_error(plan.yaw, final),
-            "heightmap_error_mm": {"mean": _mm(hm_err.mean()), "max": _mm(hm_err.max())},
+            "yaw_error_deg": axis_yaw_error(plan.yaw, final, self.cell_config.judge.misplaced_mm),
+            "set_down": outcome.set_down,  # where the wrist felt the support against the plan; a retry's shift
+            "heightmap_error_mm": heightmap_errors(hm_err),
             "max_contact_n": round(outcome.max_contact_force, 3),
             # what the controller was told hangs on the cup against the truth (cell.robot.payload)
             "payload": {"told_kg": round(told.mass, 4), "true_kg": round(true_payload.mass, 4),
@@ -512,6 +566,8 @@ class Episode:
             "pick_load": self.pick_load,
             "pick_attempts_failed": self.attempts,  # stuck, blocked, no seal, ... before this box was picked
             "decision_ms": round(plan.decision_ms, 3),
+            "cycle_s": round(float(self.cell.data.time) - self.item_started[0], 4),  # simulated, pick to settled
+            "trajectory_m": round(self.cell.tcp_path_m - self.item_started[1], 4),  # the TCP's path
             "plans_rejected": vetoed,
             "failures": [f.kind for f in failures],
         })
@@ -541,6 +597,10 @@ class Episode:
             boxes_lost=sum(b.location == "elsewhere" for b in self.cell.true_boxes()),
             end_reason=reason, end_detail=detail[:MAX_DETAIL],
             decision_ms=round(float(np.mean([it["decision_ms"] for it in packed])), 3) if packed else None,
+            false_no_fit=self.false_no_fit if reason == "no_fit" else None,
+            collapsed=self.collapsed, dangerous_ops=self.dangerous_ops, carrying_moves=self.moves,
+            trajectory_m=round(self.cell.tcp_path_m, 3),
+            cycle_s=round(float(self.cell.data.time) / len(packed), 4) if packed else None,
             plans_rejected=self.plans_rejected,
             station_check=self.station_check,
             physics_warnings=warnings,

@@ -2,30 +2,53 @@
 
 The cell itself reports what happened while carrying (`collision` above the contact
 force limit, `dropped`, `ik`); this module judges the settled result: the placed box
-tilted (`toppled`), a corner past a wall or above the rim (`outside`), and a box placed
-earlier that moved or fell over (`displaced`, `toppled`).
+tilted (`toppled`), a corner past a wall or above the rim (`outside`), one that settled far
+from where the robot aimed it or turned (`misplaced`: it slid off its support), and a box
+placed earlier that moved or fell over (`displaced`, `toppled`).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from cell.config import JudgeConfig
 from cell.episode_config import EpisodeConfig
 from cell.ground_truth import box_corners
 from cell.records import Failure
 from cell.sim import BinFrame, TrueBox
 
-# what `Cell.pick` / `Cell.place` outcomes call a failure -> the record's kind
-OUTCOME_KINDS = {"collision": "collision", "drop": "dropped", "not_holding": "dropped", "ik": "ik"}
+# what `Cell.pick` / `Cell.place` / `Cell.put_back` outcomes call a failure -> the record's kind
+OUTCOME_KINDS = {"collision": "collision", "drop": "dropped", "not_holding": "dropped", "ik": "ik", "set_down": "set_down"}
+
+
+def axis_yaw_error(planned: float, box: TrueBox, square_mm: float = 0.0) -> float:
+    """Degrees between the planned yaw of the box's long footprint axis and its true one;
+    modulo 90 deg where the footprint's edges differ by `square_mm` or less (turned a quarter,
+    such a box covers nearly the same footprint, and which edge was measured longer is noise)."""
+    true_long = box.yaw + (0.0 if box.footprint[0] >= box.footprint[1] else np.pi / 2)
+    d = abs((true_long - planned + np.pi / 2) % np.pi - np.pi / 2)
+    if abs(box.footprint[0] - box.footprint[1]) <= square_mm / 1000.0:
+        d = min(d, np.pi / 2 - d)
+    return round(float(np.rad2deg(d)), 3)
 
 
 def judge_placement(
     item: int, placed: TrueBox, before: dict[int, np.ndarray], neighbours: dict[int, TrueBox],
-    frame: BinFrame, cfg: EpisodeConfig,
+    frame: BinFrame, cfg: EpisodeConfig, aimed: tuple[np.ndarray, float] | None = None,
+    judge: JudgeConfig | None = None,
 ) -> list[Failure]:
     """Failures of one settled placement. `before`: earlier boxes' centres before it,
-    `neighbours`: the same boxes now."""
+    `neighbours`: the same boxes now; `aimed`: where the robot sent the box's bottom-face
+    centre (world) and the yaw of its long axis, against which it is `misplaced`."""
     out = []
+    if aimed is not None:
+        judge = judge or JudgeConfig()
+        target, yaw = aimed
+        off = 1000.0 * float(np.linalg.norm(placed.bottom_center[:2] - np.asarray(target)[:2]))
+        turned = axis_yaw_error(yaw, placed, judge.misplaced_mm)
+        if off > judge.misplaced_mm or turned > judge.misplaced_yaw_deg:
+            out.append(Failure(item, "misplaced", f"settled {off:.0f} mm from where it was aimed, turned {turned:.1f} deg "
+                                                  f"({1000 * (placed.bottom_center[2] - target[2]):+.0f} mm in height)"))
     if placed.tilt_deg > cfg.tilt_limit_deg:
         out.append(Failure(item, "toppled", f"tilted {placed.tilt_deg:.1f} deg"))
     margin = cfg.rim_margin_mm / 1000.0

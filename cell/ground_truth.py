@@ -16,6 +16,7 @@ import mujoco
 import numpy as np
 
 from cell.sim import BinFrame, TrueBox
+from policy.observation import build_observation
 
 TOUCH_M = 1e-4  # overlaps thinner than this (an edge on a cell boundary) do not count
 INSIDE_TOL_M = 1e-3  # corners may touch a wall within this
@@ -73,3 +74,12 @@ def fully_inside(box: TrueBox, frame: BinFrame) -> bool:
 def true_utilization(boxes: list[TrueBox], frame: BinFrame) -> float:
     inside = sum(float(np.prod(b.size)) for b in boxes if b.location == "packing" and fully_inside(b, frame))
     return inside / float(np.prod(frame.inner_size))
+
+
+def fits_on_truth(heights: np.ndarray, frame: BinFrame, cells: tuple[int, int, int]) -> bool:
+    """Whether an item of `cells` (l, w, h) has a feasible placement by the policy's rule
+    (resting height, stability, the bin's limits, over the Placement Generator's spaces) on
+    the true surface `heights` (m per cell, `true_heightmap`), rounded up to whole cells as
+    the planner's map is: judging a `no_fit` end."""
+    grid = np.ceil(heights / frame.cell - 1e-6).astype(np.int32)
+    return bool(build_observation(grid, frame.grid, cells).action_mask.any())

@@ -22,7 +22,8 @@ from cell.code_identity import code_identity
 from cell.planning.calibration import calibration_provenance
 from policy.errors import InputError
 
-FAILURE_KINDS = ("collision", "toppled", "displaced", "outside", "dropped", "ik")
+# set_down: the box, still in the hand, found no support or met something above the plan twice
+FAILURE_KINDS = ("collision", "toppled", "displaced", "outside", "misplaced", "dropped", "set_down", "ik")
 # Fields that measure the host machine rather than the episode: the only ones allowed
 # to differ between two runs of the same seed and config.
 TIMING_FIELDS = ("wall_s", "setup_s", "decision_ms")
@@ -105,6 +106,19 @@ class EpisodeRecord:
     physics_warnings: dict[str, int] = field(default_factory=dict)
     setup_s: float = 0.0  # wall time of building the cell (scene, pile drop, IK seeds), part of wall_s
     decision_ms: float | None = None  # mean planning latency (PG + policy), host-dependent
+    # execution metrics, beside RoboBPP's Execution level: placements after which an earlier box
+    # had moved or tilted past the limits, carrying moves (placements, put-backs) whose box met
+    # anything harder than `judge.dangerous_force_n` without failing, of all carrying moves,
+    # the TCP's path (m) and simulated seconds per packed box
+    # where the episode ended no_fit: whether the item fitted the true surface (the bin's true
+    # heightmap, the same buffered cells and the policy's feasibility rule), i.e. the map, not the
+    # bin, was full; None for every other end
+    false_no_fit: bool | None = None
+    collapsed: int = 0
+    dangerous_ops: int = 0
+    carrying_moves: int = 0
+    trajectory_m: float = 0.0
+    cycle_s: float | None = None
     items: list[dict[str, Any]] = field(default_factory=list)  # per-item details
     error: str | None = None  # set when the episode crashed; the record is kept, not lost
 
@@ -117,6 +131,7 @@ def provenance(cell_config: Any, cfg: Any, checkpoint_sha256: str) -> dict[str, 
     catalog, preset, every cell parameter set away from the default cell, the code
     (`commit`: version, git commit, dirty flag) and the adaptive clearance's calibration file
     (`calibration`: its name and sha256). The sweep key hashes all of it."""
+
     catalog = cell_config.pile.load_catalog()
     changes = {k: v for k, v in changed_fields(cell_config, type(cell_config)()).items()
                if not k.startswith("episode.") and k != "preset"}

@@ -37,8 +37,9 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import math
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Any, Callable, Sequence
 
 import mujoco
 import numpy as np
@@ -172,6 +173,9 @@ class PlaceOutcome:
     rest_time_s: float | None = None  # after release, until the box stays below 1 mm/s
     final: TrueBox | None = None
     duration_s: float = 0.0
+    # how the set-down went (`Cell._set_down`): where the wrist felt the support against the
+    # plan (above_plan_mm, from the encoders), and after a touch too high the retry's shift
+    set_down: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass
@@ -215,6 +219,8 @@ class Cell:
         self.data.ctrl[self.arm_act] = self.home
         self.q_ref = self.home.copy()
         self.last_drop: str | None = None
+        self.put_back_force = 0.0  # N, the largest contact force on the box of the last put-back (truth: judging)
+        self.tcp_path_m = 0.0  # how far the TCP has travelled, from the joint encoders (an execution metric)
         # called after every physics step of the cell's motions (not of the pile drop):
         # observers such as the video recorder, without MuJoCo's global callbacks
         self.on_step: list[Callable[[], None]] = []
@@ -504,14 +510,15 @@ class Cell:
             if shown and not mon.dropped:
                 carried = look_still(again)
             if carried and not mon.dropped:  # back over where the box came from
-                self._line(self._current_pose(), lifted, mc.max_tcp_speed, monitor=_Monitor())
+                self._line(self._current_pose(), lifted, mc.max_tcp_speed, monitor=mon)
         if (loads or failure or carried) and not mon.dropped:
             box = self.suction.held
             # a box stuck in the pile or one the arm cannot lift along this path goes back where
-            # it was; a seal that breaks on the way back down only lets go a little early
-            self._line(self._current_pose(), start, mc.lift_speed, monitor=_Monitor())
-            if self.suction.held is not None:
-                self.suction.release()
+            # it was, its hold watched as on every carrying move (a seal that breaks on the way is a drop)
+            self._line(self._current_pose(), start, mc.lift_speed, monitor=mon)
+            if mon.dropped:
+                return None
+            self.suction.release()
             self._hold(mc.release_dwell, _Monitor())
             self._line(self._current_pose(), lifted, mc.max_tcp_speed)
             if failure:
@@ -666,12 +673,13 @@ class Cell:
         bin must see the pile, not the arm above it."""
         self._to_station(None)
 
-    def put_back(self, point: np.ndarray, yaw: float) -> str | None:
+    def put_back(self, point: np.ndarray, yaw: float) -> tuple[str, str] | None:
         """Lower the held box back into the pile where it was picked (the cup down to `point`,
         tool yaw `yaw`, but at least the largest box's edge from the walls: the box hangs
         askew, up to half its diagonal off the cup, and one set down on the heap next to a
         wall slid over the rim) until the pile carries it, let go and rise again: a re-grasp,
-        when the box hangs too askew on the cup to be measured. Returns an IK failure message, or None."""
+        when the box hangs too askew on the cup to be measured. The hold is watched all the
+        way, as on every carrying move. Returns (failure kind "ik" or "drop", detail), or None."""
         mc, box = self.config.motion, self.suction.held
         if box is None:
             return None
@@ -680,17 +688,23 @@ class Cell:
         point = np.array([*np.clip(np.asarray(point[:2], dtype=float), lo + keep, hi - keep), point[2]])
         above = TcpPose(np.array([point[0], point[1], self.transfer_z["source"]]), yaw)
         down = TcpPose(point + [0.0, 0.0, mc.slow_distance], yaw)
-        failure = self._transfer(above, "source", toward=down)
-        if not failure:  # down until the pile pushes back: it carries the box
-            set_down = self._guard(None)
-            failure = self._line(above, down, mc.in_bin_speed, stop=set_down)
-        if not failure and not set_down():
-            failure = self._line(down, TcpPose(point - [0.0, 0.0, mc.slow_distance], yaw), mc.approach_speed, stop=set_down)
+        mon = _Monitor()
+        failure = self._transfer(above, "source", monitor=mon, toward=down)
+        if not (failure or mon.dropped):  # down until the pile pushes back: it carries the box
+            set_down = self._guard(mon)
+            failure = self._line(above, down, mc.in_bin_speed, monitor=mon, stop=set_down)
+        if not (failure or mon.dropped or set_down()):
+            failure = self._line(down, TcpPose(point - [0.0, 0.0, mc.slow_distance], yaw), mc.approach_speed,
+                                 monitor=mon, stop=set_down)
+        self.put_back_force = mon.max_force
+        if mon.dropped:
+            return "drop", mon.dropped
         if failure:
-            return failure
+            return "ik", failure
         self.suction.release()
         self._hold(mc.release_dwell, None)
-        return self._line(self._current_pose(), above, mc.max_tcp_speed)
+        failure = self._line(self._current_pose(), above, mc.max_tcp_speed)
+        return None if failure is None else ("ik", failure)
 
     def off_the_walls(self, target: np.ndarray, yaw: float, grasp: Grasp) -> np.ndarray:
         """`target` moved, where it is closer, to `motion.wall_clearance` from the packing
@@ -704,8 +718,15 @@ class Cell:
         out[:2] = np.where(lo <= hi, np.clip(out[:2], lo, hi), out[:2])
         return out
 
-    def place(self, target: np.ndarray, yaw: float, grasp: Grasp) -> PlaceOutcome:
-        """Put the held box's bottom-face centre at `target` (world) with box yaw `yaw`, release, retreat."""
+    def place(self, target: np.ndarray, yaw: float, grasp: Grasp, seen: Sequence[float] = ()) -> PlaceOutcome:
+        """Put the held box's bottom-face centre at `target` (world) with box yaw `yaw`, release, retreat.
+
+        Fast down to the rim, then guarded by the wrist sensor all the way (`_set_down`): at
+        `in_bin_speed` while the box's bottom is over everything the robot saw around the
+        footprint (`seen`: the world z of each surface there higher than the target) by
+        `slow_distance`, feeling past each of those heights, until the wrist feels the support.
+        No support, or one met twice too high, is a `set_down` failure with the box still in
+        the hand: never a blind release."""
         t0, mc = self.data.time, self.config.motion
         box = self.suction.held
         if box is None:
@@ -716,23 +737,24 @@ class Cell:
         current_yaw = float(np.arctan2(rot[1, 0], rot[0, 0]))
         tool_yaw = yaw - grasp.yaw
         tool_yaw += np.pi * np.round((current_yaw - tool_yaw) / np.pi)  # box is symmetric: least wrist travel
-        release = TcpPose(target - TcpPose(target, tool_yaw).rotation() @ grasp.offset + [0, 0, mc.release_gap], tool_yaw)
-        above = TcpPose(np.array([release.pos[0], release.pos[1], self.transfer_z["packing"]]), tool_yaw)
-        slow = TcpPose(release.pos + [0, 0, mc.slow_distance], tool_yaw)
-        rim = TcpPose(np.array([*release.pos[:2], max(slow.pos[2], self._rim("packing") + mc.clearance + grasp.height)]), tool_yaw)
+        reach = TcpPose(target, tool_yaw).rotation() @ grasp.offset  # TCP -> the box's bottom centre, world
+        levels = sorted({float(z) for z in seen if z > target[2]}, reverse=True)
+        slow_z = (levels[0] if levels else float(target[2])) + mc.slow_distance
+        rim = TcpPose(np.array([*target[:2], max(slow_z, self._rim("packing") + mc.clearance)]) - reach, tool_yaw)
+        above = TcpPose(np.array([rim.pos[0], rim.pos[1], self.transfer_z["packing"]]), tool_yaw)
         mon = _Monitor()
         failure = self._transfer(above, "packing", monitor=mon) or self._line(above, rim, mc.max_tcp_speed, monitor=mon)
         if not failure and not mon.dropped:
             self._wait_in_position(rim, mon)
-            failure = self._line(rim, slow, mc.in_bin_speed, monitor=mon)
+        set_down: dict[str, Any] = {}
         if not failure and not mon.dropped:
-            failure = self._line(slow, release, mc.approach_speed, monitor=mon, stop=self._guard(mon))
+            failure = self._set_down(target, yaw, grasp, reach, tool_yaw, slow_z, levels, mon, set_down)
         if not failure and not mon.dropped:
             self._hold(mc.in_position_dwell, mon)
         if mon.dropped:
-            return self._place_outcome(box, False, "drop", mon.dropped, mon, None, t0)
+            return self._place_outcome(box, False, "drop", mon.dropped, mon, None, t0, set_down)
         if failure:
-            return self._place_outcome(box, False, "ik", failure, mon, None, t0)
+            return self._place_outcome(box, False, *failure, mon, None, t0, set_down)
         self.suction.release()
         after = _Monitor()
         release_time = self.data.time
@@ -748,7 +770,78 @@ class Cell:
         rest = 0.0 if moving.size == 0 else float((moving[-1] + 1) * dt) if moving[-1] + 1 < len(speeds) else None
         kind = "collision" if mon.max_force > mc.max_placement_force else None
         detail = f"carried box pressed against {mon.max_force_with} with {mon.max_force:.0f} N" if kind else ""
-        return self._place_outcome(box, kind is None, kind, detail, mon, rest, t0)
+        return self._place_outcome(box, kind is None, kind, detail, mon, rest, t0, set_down)
+
+    def _set_down(self, target: np.ndarray, yaw: float, grasp: Grasp, reach: np.ndarray, tool_yaw: float,
+                  slow_z: float, levels: list[float], mon: _Monitor, log: dict[str, Any]) -> tuple[str, str] | None:
+        """Lower the held box from where the arm stands (over `target`) until the wrist feels
+        it touch: its bottom (from the encoders and the measured grasp, `reach`) then within
+        `set_down_tolerance` over the plan, or lower (the map read the support too high), is on
+        its support and the arm stands there. A touch higher met something else: the box goes
+        up `slow_distance`, `set_down_shift` away from where the wrist felt the contact, and
+        down once more, slowly from there. (failure kind, detail) for no support down to `set_down_search` below
+        the plan (or the bin's floor) and for a second touch too high; `log` gets what happened."""
+        mc = self.config.motion
+        lowest = max(target[2] - mc.set_down_search, self.packing_bin_frame().origin[2] - mc.slow_distance)
+        aim = np.array(target, dtype=float)
+        for attempt in range(2):
+            felt, touched = self._guard(mon, any_direction=True), []
+
+            def stop() -> bool:
+                if felt():
+                    touched.append(True)
+                return bool(touched)
+
+            here = self._current_pose()
+            for bottom, speed in self._descent(float(target[2]), slow_z, levels, lowest):
+                end = TcpPose(np.array([*aim[:2], bottom]) - reach, tool_yaw)
+                if end.pos[2] > here.pos[2] - 1e-4:
+                    continue
+                failure = self._line(here, end, speed, monitor=mon, stop=stop)
+                if failure or mon.dropped:
+                    return ("ik", failure) if failure else None
+                if touched:
+                    break
+                here = self._current_pose()  # the next segment starts where the encoders say the arm is
+            if not touched:
+                return "set_down", f"no support felt down to {1000 * (target[2] - lowest):.0f} mm below the plan"
+            bottom = self.tcp_pose()[0] + reach  # where the encoders put the box's bottom
+            high = float(bottom[2] - target[2])
+            log["above_plan_mm"] = round(1000 * high, 3)
+            if high <= mc.set_down_tolerance:
+                return None
+            away = self.wrist.away_from_contact(self.payload, below=float(reach[2]))  # felt at the box's bottom
+            if attempt == 1:
+                return "set_down", (f"met something {1000 * high:.0f} mm above the plan again, "
+                                    f"{1000 * mc.set_down_shift:.0f} mm away from the first")
+            log.update(retried=True, blocked_mm=round(1000 * high, 3), shift_mm=[round(1000 * mc.set_down_shift * v, 3) for v in away])
+            up = TcpPose(self._current_pose().pos + [0.0, 0.0, mc.slow_distance], tool_yaw)
+            levels = sorted({*levels, float(target[2]) + high}, reverse=True)  # something stands there: feel past it again
+            slow_z = max(slow_z, levels[0] + mc.slow_distance)
+            failure = self._line(self._current_pose(), up, mc.approach_speed, monitor=mon)
+            aim = self.off_the_walls(aim + [*(mc.set_down_shift * away), 0.0], yaw, grasp)
+            moved = TcpPose(np.array([*(aim[:2] - reach[:2]), up.pos[2]]), tool_yaw)
+            failure = failure or self._line(up, moved, mc.approach_speed, monitor=mon)
+            if failure or mon.dropped:
+                return ("ik", failure) if failure else None
+        return None
+
+    def _descent(self, plan: float, slow_z: float, levels: list[float], lowest: float) -> list[tuple[float, float]]:
+        """A set-down's way down as (box bottom z, speed to it), world: fast to `slow_z`, and
+        feeling (`touch_speed`) past each height where the box may meet something: each surface
+        seen beside the footprint (`levels`, highest first, from `touch_distance` over it to twice
+        that under it: a cell's rounding) and the plan, from `touch_distance` over it down to
+        `lowest`; `approach_speed` between. An edge met at `approach_speed` loaded the box with 99 N."""
+        mc = self.config.motion
+        way = [(slow_z, mc.in_bin_speed)]
+        for level in levels:
+            top, bottom = level + mc.touch_distance, max(level - 2 * mc.touch_distance, plan + mc.touch_distance)
+            if top <= plan + mc.touch_distance:
+                break
+            if top < way[-1][0] - mc.touch_distance:
+                way.append((top, mc.approach_speed))
+            way.append((min(bottom, way[-1][0]), mc.touch_speed))
+        return way + [(plan + mc.touch_distance, mc.approach_speed), (lowest, mc.touch_speed)]
 
     def settle(self, max_s: float) -> float:
         """Run physics with the arm holding still until every box rests; returns the seconds run."""
@@ -760,8 +853,9 @@ class Cell:
         return self.data.time - t0
 
     # ------------------------------------------------------------------ execution
-    def _place_outcome(self, box: int, ok: bool, kind: str | None, detail: str, mon: _Monitor, rest: float | None, t0: float) -> PlaceOutcome:
-        return PlaceOutcome(ok, box, kind, detail, mon.max_force, rest, self.true_box(box), self.data.time - t0)
+    def _place_outcome(self, box: int, ok: bool, kind: str | None, detail: str, mon: _Monitor, rest: float | None,
+                       t0: float, set_down: dict[str, Any]) -> PlaceOutcome:
+        return PlaceOutcome(ok, box, kind, detail, mon.max_force, rest, self.true_box(box), self.data.time - t0, set_down)
 
     def tell_payload(self, payload: Payload) -> None:
         """What the controller compensates and the wrist sensor expects for the held box
@@ -770,13 +864,19 @@ class Cell:
             raise RuntimeError("tell_payload: no box is held")
         self.payload = payload
 
-    def _guard(self, monitor: _Monitor | None) -> Callable[[], bool]:
+    def _guard(self, monitor: _Monitor | None, any_direction: bool = False) -> Callable[[], bool]:
         """Stand still, zero the wrist sensor, and return a guarded move's stop: the cup pushed
         back (beyond the told payload's weight) past `ft_sensor.touch_force_n`, as the
-        controller reads it (filtered, late), or the sensor at the end of its range."""
+        controller reads it (filtered, late), or the sensor at the end of its range; with
+        `any_direction`, also a sideways force past `side_touch_force_n` (a carried box pressed
+        by a neighbour's side)."""
         self._hold(ZERO_DWELL_S, monitor)
         self.wrist.zero(self.payload)
-        limit = self.config.robot.ft_sensor.touch_force_n
+        ft = self.config.robot.ft_sensor
+        limit = ft.touch_force_n
+        if any_direction:
+            return lambda: (self.wrist.saturated or self.wrist.push(self.payload) > limit
+                            or self.wrist.side_force(self.payload) > ft.side_touch_force_n)
         return lambda: self.wrist.saturated or self.wrist.push(self.payload) > limit
 
     def _wait_in_position(self, target: TcpPose, monitor: _Monitor) -> None:
@@ -844,7 +944,10 @@ class Cell:
                 d.qfrc_applied[self.arm_vadr] = -jacp[:, self.arm_vadr].T @ (self.payload.mass * m.opt.gravity)
             else:
                 d.qfrc_applied[self.arm_vadr] = 0.0
+            tcp = d.site_xpos[self.tcp_site]
+            x, y, z = tcp[0], tcp[1], tcp[2]
             mujoco.mj_step(m, d)
+            self.tcp_path_m += math.sqrt((tcp[0] - x) ** 2 + (tcp[1] - y) ** 2 + (tcp[2] - z) ** 2)
             self.wrist.step()
             if held is not None:
                 self.suction.track_load()

@@ -105,11 +105,31 @@ def sweep_rows(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
             "crashed": sum(1 for r in rs if r.get("error")),
             "physics_warnings": sum(sum(r.get("physics_warnings", {}).values()) for r in rs),  # MuJoCo's, all kinds
             "commit": commits_measured(rs),
+            # GOPT's own count beside the truth: the planner's buffered cells over the bin's cells
+            "planned_utilization_success_mean": _mean([r.get("planned_utilization", math.nan) for r in ok]),
+            "false_no_fit": sum(1 for r in rs if r.get("false_no_fit")),  # ended no_fit, but it fitted the truth
+            **execution_metrics(rs),
         }
         for kind in FAILURE_KINDS:
             row[f"failures_{kind}"] = sum(1 for r in rs for f in r["failures"] if f["kind"] == kind)
         rows.append(row)
     return rows
+
+
+def execution_metrics(records: Sequence[dict[str, Any]]) -> dict[str, float]:
+    """Beside RoboBPP's Execution level: collapsed placements (an earlier box moved or tilted
+    past the limits) per placement, dangerous carrying moves per carrying move, both in %;
+    the TCP's path and simulated seconds per packed box; the mean decision time."""
+    placed = sum(r["items_packed"] for r in records)
+    moves = sum(r.get("carrying_moves", 0) for r in records)
+    packed = [r for r in records if r["items_packed"]]
+    return {
+        "collapsed_pct": 100 * sum(r.get("collapsed", 0) for r in records) / placed if placed else math.nan,
+        "dangerous_ops_pct": 100 * sum(r.get("dangerous_ops", 0) for r in records) / moves if moves else math.nan,
+        "trajectory_m_per_box": sum(r.get("trajectory_m", math.nan) for r in packed) / placed if placed else math.nan,
+        "cycle_s": sum(r["sim_s"] for r in packed) / placed if placed else math.nan,
+        "decision_ms_mean": _mean([r["decision_ms"] for r in packed if r.get("decision_ms") is not None]),
+    }
 
 
 def _fmt(value: Any) -> Any:
@@ -197,6 +217,8 @@ def episode_end(record: dict[str, Any]) -> tuple[str, str] | None:
     if kind == "dropped":
         if detail.startswith("pick:"):
             return PICK_SIDE, "dropped in the pick"
+        if detail.startswith("put back:"):
+            return PICK_SIDE, "dropped putting a box back"
         if "left the source bin without the cup" in detail:
             return PICK_SIDE, "dropped (a box off the heap)"
         return PICK_SIDE, "dropped while carried"
@@ -227,8 +249,9 @@ def markdown_table(rows: Sequence[dict[str, Any]], records: Sequence[dict[str, A
     lines = [
         "| policy | noise | buffer (cm) | successes | utilization, successful (95% CI) | all episodes | items "
         "| episodes ended by a placement failure (its first kind) | pick-side ends | placement error mm mean / max "
-        "| plans rejected | physics warnings |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| plans rejected | physics warnings | planned cells, successful | false no-fit | collapsed / dangerous % "
+        "| cycle s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in sorted(rows, key=lambda r: (r["policy"], r["noise"] != "nominal", r["noise"], buffer_order(r["buffer"]))):
         side = ends.get((row["policy"], row["noise"], row["buffer"]), {})
@@ -243,9 +266,14 @@ def markdown_table(rows: Sequence[dict[str, Any]], records: Sequence[dict[str, A
             f"| {len(placement)}{f' ({_count_labels(placement)})' if placement else ''} "
             f"| {_count_labels(side.get(PICK_SIDE, [])) or 0} "
             f"| {row['placement_error_mm_mean']:.2f} / {row['placement_error_mm_max']:.1f} | {row['plans_rejected']} "
-            f"| {row['physics_warnings']} |"
+            f"| {row['physics_warnings']} | {pct(row['planned_utilization_success_mean'])} | {row['false_no_fit']} "
+            f"| {_num(row['collapsed_pct'], '.1f')} / {_num(row['dangerous_ops_pct'], '.1f')} | {_num(row['cycle_s'], '.1f')} |"
         )
     return "\n".join(lines) + "\n"
+
+
+def _num(value: float, fmt: str) -> str:
+    return "-" if math.isnan(value) else format(value, fmt)
 
 
 def write_markdown(rows: Sequence[dict[str, Any]], records: Sequence[dict[str, Any]], path: str | Path) -> None:

@@ -102,3 +102,40 @@ def test_neighbours_that_moved_or_fell_are_judged_too():
     assert [(f.kind, f.detail) for f in failures] == [("displaced", "box 7 moved 12.0 mm")]
     fallen = dataclasses.replace(n1, tilt_deg=80.0)
     assert _kinds(_box((0, 0), (0.1, 0.1, 0.1)), before, {7: n0, 8: fallen}) == ["toppled"]
+
+
+def test_a_box_far_from_where_it_was_aimed_or_turned_is_misplaced():
+    """Hand-worked: the judge compares the settled box with where the robot aimed its
+    bottom-face centre and the yaw of its long axis (`[judge]`: 20 mm, 10 deg by default)."""
+    from cell.config import JudgeConfig
+
+    placed = _box((10, 10), (0.12, 0.08, 0.06))
+    aim = placed.bottom_center.copy()
+
+    def kinds(target, yaw=0.0, box=placed, judge=None):
+        return [f.kind for f in judge_placement(4, box, {}, {}, FRAME, CFG, (target, yaw), judge)]
+
+    assert kinds(aim) == []
+    assert kinds(aim + [0.015, 0.0, 0.0]) == []  # 15 mm off: within the tolerance
+    assert kinds(aim + [0.0, 0.0, 0.05]) == []  # landed lower than planned (the map read it high): not misplaced
+    assert kinds(aim + [0.018, 0.018, 0.0]) == ["misplaced"]  # 25 mm off in plan view
+    assert kinds(aim + [0.015, 0.0, 0.0], judge=JudgeConfig(misplaced_mm=10.0)) == ["misplaced"]
+    assert kinds(aim, yaw=np.deg2rad(12.0)) == ["misplaced"]  # turned past 10 deg
+    assert kinds(aim, yaw=np.pi / 2) == ["misplaced"]  # an oblong box a quarter turn round
+    square = _box((10, 10), (0.10, 0.095, 0.06))
+    assert kinds(square.bottom_center, yaw=np.pi / 2, box=square) == []  # a square one covers the same place
+    failure = judge_placement(4, placed, {}, {}, FRAME, CFG, (aim + [0.271, 0.0, 0.147], 0.0))[0]
+    assert failure.kind == "misplaced" and "271 mm" in failure.detail and "-147 mm in height" in failure.detail
+
+
+def test_an_item_fits_the_true_surface_by_the_policy_rule_or_not():
+    """Hand-worked false no-fit judging: on an empty bin a 10 x 10 x 10 cell item fits; with a
+    box 0.2 m tall over the whole floor (29 cells of 30, rounded up) it does not, and a 1-cell
+    one does; `true_heightmap`'s metres are rounded up to cells as the planner's map is."""
+    from cell.ground_truth import fits_on_truth
+
+    empty = np.zeros((80, 52))
+    assert fits_on_truth(empty, FRAME, (10, 10, 10))
+    full = np.full((80, 52), 0.2)  # 28.57 cells -> 29
+    assert not fits_on_truth(full, FRAME, (10, 10, 2)) and fits_on_truth(full, FRAME, (10, 10, 1))
+    assert not fits_on_truth(empty, FRAME, (81, 10, 1))  # longer than the bin, both ways round

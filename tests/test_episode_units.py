@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cell.episode import _axis_yaw_error
+from cell.failures import axis_yaw_error as _axis_yaw_error
 from cell.episode_config import to_cells
 from cell.sim import TrueBox
 
@@ -33,6 +33,14 @@ def test_yaw_error_compares_the_long_axes_modulo_half_a_turn():
     # the first footprint axis is the short one: the long axis is 90 degrees further
     assert _axis_yaw_error(np.pi / 2, _box(-0.3, (0.08, 0.12))) == pytest.approx(0.3)
     assert _axis_yaw_error(0.0, _box(90.0, (0.12, 0.08))) == pytest.approx(90.0)
+
+
+def test_a_square_box_turned_a_quarter_has_no_yaw_error_but_an_oblong_one_does():
+    """Which edge of a 125.5 x 125.4 mm face the station measured longer is noise: the judge's
+    yaw is modulo 90 deg where the edges differ by `square_mm` or less."""
+    assert _axis_yaw_error(0.0, _box(89.5, (0.1255, 0.1254)), square_mm=20.0) == pytest.approx(0.5)
+    assert _axis_yaw_error(0.0, _box(89.5, (0.1255, 0.1254))) == pytest.approx(89.5)
+    assert _axis_yaw_error(0.0, _box(89.5, (0.16, 0.12)), square_mm=20.0) == pytest.approx(89.5)
 
 
 def test_a_box_that_leaves_the_source_bin_without_the_cup_is_a_dropped_box():
@@ -183,3 +191,27 @@ def test_a_deliberating_episode_expects_its_catalog_never_its_pile():
     np.testing.assert_array_equal(ep.policy.sampler.probabilities, p)
     record = ep.record("max_items", 0.0, 0.0)
     assert record.deliberate == "2,3,1" and record.policy == "gopt"
+
+
+def test_a_box_the_cup_lets_go_of_while_it_is_put_back_is_a_dropped_box():
+    """A put-back is a carrying move like any other: a drop on it (the cell says "drop") ends
+    the episode as `dropped`, not as an IK failure, and it counts as a carrying move."""
+    from cell.config import CellConfig, PileConfig
+    from cell.episode import Episode, Picked
+    from cell.episode_config import EpisodeConfig
+    from perception.measure import BoxMeasurement
+
+    ep = Episode(CellConfig(pile=PileConfig(min_boxes=1, fill_ratio=0.0)), EpisodeConfig(policy="bestfit", noise="none"))
+
+    def pick(failed):
+        box = ep.cell.suction.held = 0
+        return box, Picked(np.array([0.1, 0.4, 0.8]), 0.0, (np.array([0.1, 0.4, 0.8]), 0.05)), ""
+
+    ep.pick = pick
+    ep.measure = lambda: BoxMeasurement(False, "the box hangs too askew")
+    ep.cell.put_back = lambda point, yaw: ("drop", "box 0: suction pull 80 N > 75 N")
+    box, m, why = ep.pick_and_measure()
+    assert (box, why) == (None, "failure")
+    assert [(f.kind, f.detail) for f in ep.failures] == [("dropped", "put back: box 0: suction pull 80 N > 75 N")]
+    assert ep.moves == 1
+    ep.cameras.close()

@@ -139,16 +139,19 @@ def test_placements_keep_the_wall_clearance_whatever_the_plan():
 
 
 def _descent_start_errors(cfg: CellConfig) -> list[float]:
-    """TCP distance (m) from where it was sent, each time a straight move starts into the
-    packing bin from above its rim with a box in the cup."""
+    """TCP distance (m) from where the move down to the rim sent it, each time the straight
+    move into the packing bin starts with a box in the cup."""
     cell = Cell(cfg, seed=0)
-    errors = []
+    errors, sent = [], []
     line = cell._line
 
     def watched(start, end, speed, monitor=None, stop=None, watch=None):
         rim_z = cell._rim("packing")
-        if cell.held is not None and start.pos[2] > rim_z > end.pos[2] - 0.05 and start.pos[1] < 0:
-            errors.append(float(np.linalg.norm(cell.tcp_pose()[0] - start.pos)))
+        if cell.held is not None and start.pos[1] < 0 and start.pos[2] > rim_z:
+            if end.pos[2] > rim_z:  # the move down to over the rim
+                sent[:] = [end.pos]
+            elif sent:  # the first move into the bin
+                errors.append(float(np.linalg.norm(cell.tcp_pose()[0] - sent.pop())))
         return line(start, end, speed, monitor, stop, watch)
 
     cell._line = watched

@@ -159,9 +159,11 @@ def test_markdown_table_counts_each_end_once_per_episode():
     ]
     lines = markdown_table(sweep_rows(records), records).splitlines()
     assert len(lines) == 4 and lines[0].startswith("| policy | noise | buffer (cm) | successes")
-    assert lines[2] == "| bestfit | nominal | 0 | 1/1 | 60.0% (60.0-60.0) | 60.0% | 10.0 | 0 | 0 | 2.52 / 4.0 | 0 | 0 |"
+    # the execution columns: no carrying move was counted (-), 10 s simulated over 10 boxes
+    assert lines[2] == ("| bestfit | nominal | 0 | 1/1 | 60.0% (60.0-60.0) | 60.0% | 10.0 | 0 | 0 | 2.52 / 4.0 | 0 | 0 "
+                        "| 0.0% | 0 | 0.0 / - | 1.0 |")
     assert lines[3] == ("| bestfit | high | 0 | 1/5 | 50.0% (50.0-50.0) | 58.0% | 10.0 | 3 (wall collision x2, toppled) "
-                        "| unpickable | 2.00 / 3.0 | 0 | 0 |")
+                        "| unpickable | 2.00 / 3.0 | 0 | 0 | 0.0% | 0 | 0.0 / - | 1.0 |")
 
 
 def test_an_adaptive_row_is_its_own_after_the_fixed_ones_with_its_mean_clearance(tmp_path):
@@ -202,3 +204,18 @@ def test_a_record_names_every_cell_parameter_set_away_from_the_default():
                                                                         "robot.ft_sensor.latency_s": 0.008}
     paper = provenance(CellConfig.from_preset("paper"), EpisodeConfig(), "")
     assert paper["cell_preset"] == "paper" and paper["config_changes"]
+
+
+def test_sweep_rows_carry_the_execution_metrics_and_the_false_no_fits():
+    """Hand-worked: 2 episodes, 10 + 5 boxes placed, 1 collapse; 20 carrying moves, 2 dangerous;
+    a TCP path of 30 m and 75 s simulated over the 15 boxes; one no_fit end that fitted the truth."""
+    a, b = _record(0, items=10, wall=25.0), _record(1, items=5, wall=12.5)
+    a.update(collapsed=1, carrying_moves=12, dangerous_ops=2, trajectory_m=20.0, decision_ms=10.0,
+             false_no_fit=True, planned_utilization=0.7)
+    b.update(collapsed=0, carrying_moves=8, dangerous_ops=0, trajectory_m=10.0, decision_ms=20.0,
+             false_no_fit=False, planned_utilization=0.5)
+    row = sweep_rows([a, b])[0]
+    assert row["collapsed_pct"] == pytest.approx(100 / 15) and row["dangerous_ops_pct"] == pytest.approx(10.0)
+    assert row["trajectory_m_per_box"] == pytest.approx(2.0) and row["cycle_s"] == pytest.approx(5.0)
+    assert row["decision_ms_mean"] == pytest.approx(15.0) and row["false_no_fit"] == 1
+    assert row["planned_utilization_success_mean"] == pytest.approx(0.6)

@@ -62,6 +62,9 @@ class ForceTorqueConfig:
     # a guarded move stops when the external push on the cup passes this: above the filtered
     # noise (~0.6 N) and the tool's inertia at the start of a slow descent, times a margin
     touch_force_n: float = within(6.0, "(0, 1000]")
+    # ... or when the sideways force passes this (a carried box pressed by a neighbour's side,
+    # `Cell.place`): a box swaying on the cup reads up to 6 N sideways moving down at 0.1 m/s
+    side_touch_force_n: float = within(15.0, "(0, 1000]")
 
     def __post_init__(self) -> None:
         check_fields(self, "robot.ft_sensor")
@@ -145,6 +148,30 @@ class WristSensor:
     def push(self, payload: Payload | None) -> float:
         """N pressing the cup back towards the flange (a contact below it), beyond `payload`'s weight."""
         return float(-self.external(payload)[0][2])
+
+    def side_force(self, payload: Payload | None) -> float:
+        """N of external force across the cup's axis, beyond `payload`'s weight and inertia."""
+        force = self.external(payload)[0]
+        return math.hypot(force[0], force[1])
+
+    def away_from_contact(self, payload: Payload | None, below: float) -> np.ndarray:
+        """World xy unit vector pointing away from a contact felt now, `below` m under the cup
+        (world z, e.g. the held box's bottom): along the sideways force where it is most of the
+        force (a side pressed by a neighbour), else away from the contact point the moment about
+        the cup puts in that plane (a corner come down on an edge; with m = r x f and r_z known,
+        r_x = (r_z f_x - m_y) / f_z, r_y = (m_x + r_z f_y) / f_z); zero where nothing tells a side."""
+        force, moment = self.external(payload)
+        rot = self.data.site_xmat[self.tcp_site].reshape(3, 3)  # the tool's axes, from the joint encoders
+        f, m = rot @ force, rot @ moment
+        rz = -abs(below)
+        if math.hypot(f[0], f[1]) > 0.5 * abs(f[2]):
+            away = f[:2]
+        elif abs(f[2]) > 1e-6:
+            away = -np.array([rz * f[0] - m[1], m[0] + rz * f[1]]) / f[2]
+        else:
+            away = np.zeros(2)
+        norm = float(np.linalg.norm(away))
+        return away / norm if norm > 1e-9 else np.zeros(2)
 
     def cup_load(self) -> tuple[float, float]:
         """What hangs on the cup, all of it (the held box's weight included): pull N along the
