@@ -41,6 +41,7 @@ from cell.planning.support import stands, support_map
 from cell.video import EpisodeRecorder, VideoOutput, VideoSettings
 from perception.camera import DepthFrame, Pose
 from perception.carry import came_along
+from perception.bin_map import RememberedBox, build_map
 from perception.heightmap import BinGrid, build_heightmap, close_gaps
 from perception.measure import BoxMeasurement, measure_box
 from perception.noise import SensorNoise, noise_profile
@@ -135,7 +136,8 @@ class Episode:
         # the rim band perception registers each frame on is that bin's own wall
         self.pick_config = replace(self.perception.picking, rim_wall_m=src.wall_thickness,
                                    cup_radius_m=cell_config.suction.cup_diameter / 2)
-        self.heightmap_config = replace(self.perception.heightmap, rim_wall_m=bins.packing.wall_thickness)
+        self.heightmap_config = replace(self.perception.heightmap, rim_wall_m=bins.packing.wall_thickness,
+                                        memory_reach_m=self.cell.catalog.max_edge)
         self.bin_size = self.frame.grid
         if cfg.deliberate:  # futures drawn from the pile's catalog, in this bin's cells
             from policy.deliberate import deliberate  # torch and numba: only a learned policy needs them
@@ -148,6 +150,8 @@ class Episode:
         self.policy.select(warm)
         self.placed: list[int] = []
         self.believed: list[PlacedBox] = []  # where the robot put each box, as it believes (adaptive clearance)
+        # ... as the packing-bin map remembers it (`[perception.heightmap] memory`), checked by every look
+        self.memory: list[RememberedBox] = []
         self.items: list[dict[str, Any]] = []
         self.failures: list[Failure] = []
         self.recorder: EpisodeRecorder | None = None
@@ -442,10 +446,18 @@ class Episode:
             return why
         truth_in_hand, told, true_payload = self.cell.true_box(box), self.cell.payload, self.cell.true_payload()
         packing = self.look_into_packing_bin()
-        hm = build_heightmap(packing, self.grid, self.heightmap_config)
+        memory_record = None
+        if self.heightmap_config.memory:  # the frames fused with the robot's placement memory (perception.bin_map)
+            mapped = build_map(packing, self.grid, self.memory, self.heightmap_config)
+            hm, self.memory, memory_record = mapped.heightmap, mapped.memory, mapped.record()
+        else:
+            hm = build_heightmap(packing, self.grid, self.heightmap_config)
         if not hm.ok:
             return f"no_heightmap: {hm.reason}"
-        hm_err = np.abs(hm.heightmap * self.frame.cell - true_heightmap(self.cell.true_boxes(), self.frame))
+        hm_signed = hm.heightmap * self.frame.cell - true_heightmap(self.cell.true_boxes(), self.frame)
+        hm_err = np.abs(hm_signed)
+        if memory_record is not None:  # judging: how far the map reads below the truth (beyond its rounding)
+            memory_record["under_max_mm"] = _mm(max(0.0, -float(hm_signed.min()) - hm.round_margin_m))
         planned_on = close_gaps(hm.heightmap, self.heightmap_config.close_gaps_cells, self.bin_size[2])
         sigmas, vetoed = self.sigmas(m, hm.noisy), 0
         for size in self.planned_sizes(m, sigmas):
@@ -476,6 +488,9 @@ class Episode:
         x, y = target[:2] - self.frame.origin[:2]
         self.believed.append(PlacedBox(x - bx / 2, x + bx / 2, y - by / 2, y + by / 2, plan.placement.z * c + m.height,
                                        0.0 if sigmas is None else max(sigmas.across_length, sigmas.across_width)))
+        if self.heightmap_config.memory:  # the measured box where it was released, its top checked by the next look
+            self.memory.append(RememberedBox(box, (m.length, m.width, m.height), (float(x), float(y)), plan.yaw,
+                                             plan.placement.z * c))
         final = self.cell.true_box(box)
         failures = [Failure(item, OUTCOME_KINDS[outcome.failure], outcome.detail)] if outcome.failure else []
         neighbours = {j: self.cell.true_box(j) for j in before}
@@ -508,6 +523,7 @@ class Episode:
             "decision_ms": round(plan.decision_ms, 3),
             "plans_rejected": vetoed,
             "failures": [f.kind for f in failures],
+            **({} if memory_record is None else {"memory": memory_record}),
         })
         return "failure" if failures else None
 

@@ -112,6 +112,14 @@ class HeightmapConfig:
     # crowds the planner's list of empty spaces (the lowest 80 are kept); 0: off
     close_gaps_cells: int = within(5, "[0, 100]")
     min_coverage: float = within(0.5, "[0, 1]")  # fraction of cells observed for the heightmap to be valid
+    # the placement memory (perception.bin_map): hidden cells the robot's own placements
+    # explain read the memory's surface, not the occlusion bound (off: today's map)
+    memory: bool = False
+    memory_margin_m: float = within(0.0005, "[0, 0.05]")  # a remembered footprint grown by this (placement error; boxes stand about 1 mm inside cell boundaries, a wider margin spills onto a ring of cells)
+    memory_top_margin_m: float = within(0.003, "[0, 0.05]")  # an unseen remembered top raised by this
+    memory_tolerance_m: float = within(0.008, "[0.001, 0.05]")  # a seen height this close to memory agrees with it
+    memory_reach_m: float = within(0.16, "[0, 1]")  # hidden cells this near an unexplained seen top keep the bound (the cell: its largest box edge)
+    memory_min_cells: int = within(3, "[1, 1000]")  # seen cells of a remembered top that check it
 
     def __post_init__(self) -> None:
         check_fields(self, "perception.heightmap")

@@ -1,0 +1,152 @@
+"""The packing-bin map with the placement memory (perception.bin_map) against the true box poses.
+
+Scenes as in tests/test_heightmap_fusion.py: the packing bin with tall boxes, some stacked,
+seen by the cell's three packing cameras (or the centred one alone, which leaves more of
+the bin hidden). The memory is the scene's boxes as the robot would remember them (size,
+centre, yaw, base); a remembered box put elsewhere than it stands is the check's case.
+"""
+
+import math
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from benchmarks import heightmap_fusion as hf  # noqa: E402
+from perception.bin_map import RememberedBox, build_map, fit_tops, memory_surface  # noqa: E402
+from perception.heightmap import HeightmapConfig, build_heightmap  # noqa: E402
+
+CFG = HeightmapConfig(memory=True)
+TAU = 0.002  # a box edge this close to a cell may read either way (tests/test_heightmap_fusion.py)
+
+
+@pytest.fixture(scope="module")
+def scenes():
+    return [hf.render_scene(seed) for seed in range(2)]
+
+
+def remembered(scene):
+    return [RememberedBox(i, tuple(2 * b.half), tuple(b.center[:2]), b.yaw, float(b.center[2] - b.half[2]))
+            for i, b in enumerate(scene.boxes)]
+
+
+def over_mm(heightmap, strict, where):
+    return float(np.clip(heightmap - strict, 0, None)[where].sum() * 7.0 / heightmap.size)
+
+
+@pytest.mark.parametrize("views", [3, 1])
+def test_memory_fills_hidden_cells_and_never_reads_below_the_truth(scenes, views):
+    for sc in scenes:
+        frames = sc.frames[:views]
+        old = build_heightmap(frames, sc.grid, CFG)
+        new = build_map(frames, sc.grid, remembered(sc), CFG)
+        hm = new.heightmap
+        strict = hf.truth_cells(sc, 0.0, hm.round_margin_m)
+        shrunk = hf.truth_cells(sc, -TAU, hm.round_margin_m)
+        assert hm.ok and new.complete and not new.corrections
+        assert np.all(hm.heightmap >= shrunk), sc.seed  # no under-read anywhere
+        seen = ~hm.occluded
+        np.testing.assert_array_equal(hm.heightmap[seen], old.heightmap[seen])  # what a view sees stays as seen
+        hidden = hm.occluded
+        assert hidden.sum() > 100 and new.explained[hidden].mean() > 0.9
+        # the hidden cells' over-read falls to less than half, most of them exactly the truth
+        assert over_mm(hm.heightmap, strict, hidden) < 0.5 * over_mm(old.heightmap, strict, hidden), sc.seed
+        assert (hm.heightmap[hidden] == strict[hidden]).mean() > 0.7
+        assert (hm.heightmap[hidden] == strict[hidden]).mean() > 2 * (old.heightmap[hidden] == strict[hidden]).mean()
+
+
+def test_memory_under_nominal_noise_stays_above_the_truth(scenes):
+    for sc in scenes:
+        frames = hf.noisy(sc.frames, "nominal", (sc.seed, 0))
+        new = build_map(frames, sc.grid, remembered(sc), CFG)
+        old = build_heightmap(frames, sc.grid, CFG)
+        hm = new.heightmap
+        shrunk = hf.truth_cells(sc, -hf.TAU_M["nominal"], hm.round_margin_m)
+        strict = hf.truth_cells(sc, 0.0, hm.round_margin_m)
+        below = hm.heightmap < shrunk
+        assert not below[hm.occluded].any(), sc.seed  # the hidden cells memory filled: never
+        assert below.sum() <= (old.heightmap < shrunk).sum()  # seen cells: as today
+        assert over_mm(hm.heightmap, strict, hm.occluded) < 0.6 * over_mm(old.heightmap, strict, hm.occluded)
+
+
+def test_a_box_that_settled_lower_than_planned_is_corrected(scenes):
+    sc = scenes[0]
+    high = [replace(b, base=b.base + 0.02) for b in remembered(sc)]  # planned on an over-read map
+    new = build_map(sc.frames, sc.grid, high, CFG)
+    settled = {c.box for c in new.corrections if c.how == "settled"}
+    assert len(settled) >= len(high) - 2 and all(abs(c.dz_mm + 20.0) < 1.0 for c in new.corrections if c.how == "settled")
+    for b in new.memory:
+        if b.box in settled:
+            assert b.top == pytest.approx(sc.boxes[b.box].top, abs=0.002)
+    shrunk = hf.truth_cells(sc, -TAU, new.heightmap.round_margin_m)
+    assert np.all(new.heightmap.heightmap >= shrunk)
+    assert new.record()["memory_corrected_mm"] == pytest.approx(20.0, abs=1.0)
+
+
+@pytest.mark.parametrize("box", [3, 4, 7, 12])
+def test_a_remembered_box_that_moved_is_found_where_it_is(scenes, box):
+    sc = scenes[0]
+    memory = remembered(sc)
+    b = memory[box]
+    memory[box] = replace(b, centre=(b.centre[0] + 0.04, b.centre[1]))  # remembered 40 mm off
+    new = build_map(sc.frames, sc.grid, memory, CFG)
+    (c,) = [c for c in new.corrections if c.box == box]
+    assert c.how == "moved" and c.moved_mm == pytest.approx(40.0, abs=4.0)
+    (now,) = [m for m in new.memory if m.box == box]
+    assert math.dist(now.centre, b.centre) < 0.007 and now.top == pytest.approx(b.top, abs=0.002)
+    assert new.complete and new.record()["memory_corrected_mm"] == pytest.approx(c.moved_mm, abs=1.0)
+    shrunk = hf.truth_cells(sc, -TAU, new.heightmap.round_margin_m)
+    assert np.all(new.heightmap.heightmap >= shrunk)
+
+
+def test_what_memory_cannot_explain_keeps_the_conservative_bound(scenes):
+    sc = scenes[0]
+    old = build_heightmap(sc.frames, sc.grid, CFG)
+    shrunk = hf.truth_cells(sc, -TAU, old.round_margin_m)
+    # a remembered box where the frames see the floor is lost: every hidden cell as today
+    ghost = RememberedBox(99, (0.08, 0.06, 0.05), (0.05, 0.05), 0.0, 0.0)
+    lost = build_map(sc.frames, sc.grid, remembered(sc) + [ghost], CFG)
+    assert not lost.complete and [c.how for c in lost.corrections] == ["lost"]
+    assert [m.box for m in lost.memory if m.lost] == [99] and not lost.explained.any()
+    np.testing.assert_array_equal(lost.heightmap.heightmap, old.heightmap)
+    # ... and stays lost, the map conservative, until a later look finds it
+    again = build_map(sc.frames, sc.grid, lost.memory, CFG)
+    assert not again.complete and not again.corrections and not again.explained.any()
+    # a box the memory lacks (not placed by the robot): it is seen, the hidden cells near it keep their bound
+    for missing in range(len(sc.boxes)):
+        new = build_map(sc.frames, sc.grid, [m for m in remembered(sc) if m.box != missing], CFG)
+        assert np.all(new.heightmap.heightmap >= shrunk), missing
+    # no memory at all in a full bin: nearly every hidden cell is near an unexplained top
+    empty = build_map(sc.frames, sc.grid, [], CFG)
+    assert empty.unexplained_cells > 1000 and np.all(empty.heightmap.heightmap >= shrunk)
+
+
+def test_empty_bin_and_bad_frames():
+    sc = hf.render_scene(0)
+    bad = [replace(f, depth=np.zeros_like(f.depth)) for f in sc.frames]
+    res = build_map(bad, sc.grid, remembered(sc), CFG)
+    assert not res.heightmap.ok and res.heightmap.heightmap.min() == sc.grid.shape[2]
+
+
+def test_box_tops_fitted_as_rectangles_and_the_memory_surface():
+    from perception.heightmap import BinGrid
+    from perception.camera import Pose
+
+    grid = BinGrid(Pose(np.eye(3), np.zeros(3)))
+    h = np.zeros(grid.shape[:2])
+    h[10:25, 5:15] = 0.1
+    h[40:60, 30:40] = 0.05
+    tops = fit_tops(h, h > 0, grid.cell, 0.005)
+    assert sorted((round(t.size[0], 3), round(t.size[1], 3), t.height) for t in tops) == [(0.105, 0.07, 0.1), (0.14, 0.07, 0.05)]
+    assert all(abs(t.yaw) < 1e-6 for t in tops)
+    # a remembered box covers each cell any part of its footprint does, at its top (+ the unseen margin)
+    b = RememberedBox(0, (0.07, 0.035, 0.05), (0.0345, 0.035), 0.0, 0.02)
+    surface, owner = memory_surface([b], grid, 0.0, 0.003)
+    assert surface[:10, 2:8].min() == pytest.approx(0.073) and surface[10:, :].max() == 0 and surface[:, 8:].max() == 0
+    assert (owner == 0).sum() == 10 * 6 and surface[:, :2].max() == 0
+    seen = memory_surface([replace(b, seen=True)], grid, 0.0, 0.003)[0]
+    assert seen.max() == pytest.approx(0.07)
