@@ -136,6 +136,8 @@ class Episode:
         # the rim band perception registers each frame on is that bin's own wall
         self.pick_config = replace(self.perception.picking, rim_wall_m=src.wall_thickness,
                                    cup_radius_m=cell_config.suction.cup_diameter / 2)
+        # the boxes the pile is drawn from, which a face seen may be (`[perception.picking] prefer = "pack"`)
+        self.pick_catalog = self.cell.catalog.size_distribution() if self.pick_config.prefer == "pack" else None
         self.heightmap_config = replace(self.perception.heightmap, rim_wall_m=bins.packing.wall_thickness,
                                         memory_reach_m=self.cell.catalog.max_edge)
         self.bin_size = self.frame.grid
@@ -263,20 +265,23 @@ class Episode:
         why, retried = "", False
         for _ in range(PICK_ATTEMPTS):
             frame = self.look("source")
-            result = choose_pick(frame, self.source_grid, self.pick_config, reachable, avoid=near(failed + self.later))
+            result = choose_pick(frame, self.source_grid, self.pick_config, reachable, avoid=near(failed + self.later),
+                                 catalog=self.pick_catalog)
             top = pile_top(frame, self.source_grid, self.cell_config.bins.source.wall_thickness + self.cell.catalog.max_edge / 2)
             if top is not None:  # transfers keep a carried box above the pile as measured now
                 self.cell.set_pile_top(top)
             last_resort = False
             if not result.ok and result.faces and self.later:  # nothing else left: what was left for later
-                result = choose_pick(frame, self.source_grid, self.pick_config, reachable, avoid=near(failed))
+                result = choose_pick(frame, self.source_grid, self.pick_config, reachable, avoid=near(failed),
+                                     catalog=self.pick_catalog)
                 last_resort = True
             if not result.ok and result.faces and failed and not retried:
                 # every face seen failed in this item: the put-backs have moved the pile since,
                 # so each is tried once more (seed 4 at 0.7 cm ended here after 11 items)
                 failed.clear()
                 retried, last_resort = True, True
-                result = choose_pick(frame, self.source_grid, self.pick_config, reachable, avoid=near(failed))
+                result = choose_pick(frame, self.source_grid, self.pick_config, reachable, avoid=near(failed),
+                                     catalog=self.pick_catalog)
             if not result.ok:
                 return None, None, "source_empty" if not result.faces else f"unpickable: {result.reason}"
             target, err = result.target, self.noise.pick()

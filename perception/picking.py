@@ -14,6 +14,10 @@ nearest the face's centroid. Faces with something higher against their edge (a b
 lying across them, lifted with them and shaken off over the rim) come after every face
 without, whatever their height, and a face against one the cell has left for later
 (a pick of it failed) comes last.
+With `prefer = "pack"` the face that packs best among those as clear as the highest and
+within `pack_band_m` below it is picked instead (`pack_score`: the catalog's boxes the face
+seen can be, and how tall each would stand on it), since the face picked becomes the box's
+top in the packing bin.
 
 Depth noise: the frame's own stereo noise (sigma_z = k z^2, k read off the frame by
 `surface.stereo_noise_coefficient`, as a datasheet would give it) sets the thresholds
@@ -29,7 +33,7 @@ face also when the camera's pose is a few millimetres off.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Callable
+from typing import Callable, Sequence
 
 import cv2
 import numpy as np
@@ -73,12 +77,20 @@ class PickConfig:
     raster_m: float = within(0.002, "[0.0005, 0.05]")  # cell of the raster on which the cup's disk is fitted into a face
     register_on_rim: bool = True  # refer each frame to the source bin's rim: heights (perception.rim) and sideways
     rim_wall_m: float = within(0.008, "[0.002, 0.05]")  # the source bin's wall thickness, the rim band's width (perception.rim_shift; the cell sets it from its bin)
+    # which of the clear faces to pick: "highest" (the highest face), or "pack": among the
+    # faces no more than `pack_band_m` below the one "highest" picks (same rank: clear, or
+    # not), the one whose box will pack best (`pack_score`: large face up, low standing height)
+    prefer: str = one_of("highest", ("highest", "pack"))
+    pack_band_m: float = within(0.05, "[0, 1]")
+    pack_size_tol_m: float = within(0.01, "[0, 0.1]")  # a face seen is a catalog box's face within this per side (twice: seen short)
 
     def __post_init__(self) -> None:
         check_fields(self, "perception.picking")
 
 
 LEFT_FOR_LATER = "left for later (a pick failed there)"
+PACKS_BETTER = "a face whose box packs better was chosen"
+PACK_MARGIN = 0.05  # a face must score this much better than the highest one to be preferred
 AGAINST = ("", "something higher lies against it", "a face left for later lies against it")
 
 
@@ -369,14 +381,55 @@ def _suction_point(face: TopFace, grid: BinGrid, seen: PointsByX, cfg: PickConfi
     return None, LEFT_FOR_LATER if avoided == ok.sum() else "out of the robot's reach"
 
 
+def pack_score(face: TopFace, sizes: np.ndarray, probabilities: np.ndarray, tol: float) -> float:
+    """How badly the box under `face` will pack, picked by it (the face stays its top): the
+    expected standing height over its shortest edge (1: lying flat, on its largest face),
+    over the catalog's boxes (`sizes` (N, 3) m, `probabilities` (N,)) whose face the seen
+    one is (per side `tol` shorter, or up to twice that longer: a face's edge bands are not
+    seen), and that stand no taller than the face is above the bin's
+    floor. A face seen smaller than any such face (partly hidden) takes every box it may be
+    part of; one that fits none scores as the catalog does on average."""
+    sizes = np.asarray(sizes, dtype=np.float64).reshape(-1, 3)
+    p = np.asarray(probabilities, dtype=np.float64).reshape(-1)
+    shortest = sizes.min(axis=1)
+    seen = np.array([face.length, face.width])
+    weights, scores = [], []
+    for whole in (True, False):
+        for up in range(3):
+            rest = np.delete(sizes, up, axis=1)
+            long, short = rest.max(axis=1), rest.min(axis=1)
+            standing = sizes[:, up]
+            if whole:
+                # a face is seen up to a few millimetres short of its edges (the step and crease bands)
+                ok = (long - seen[0] >= -tol) & (long - seen[0] <= 2 * tol) & (short - seen[1] >= -tol) & (short - seen[1] <= 2 * tol)
+            else:
+                ok = (seen[0] <= long + tol) & (seen[1] <= short + tol)
+            ok &= standing <= face.center[2] + tol
+            weights.append(np.where(ok, p, 0.0))
+            scores.append(standing / shortest)
+        if sum(float(w.sum()) for w in weights) > 0.0:
+            break
+        weights, scores = [], []
+    if not weights:  # nothing in the catalog shows this face: as likely any box, any way up
+        return float(np.dot(p, (sizes / shortest[:, None]).mean(axis=1)) / p.sum())
+    w, s = np.concatenate(weights), np.concatenate(scores)
+    return float(np.dot(w, s) / w.sum())
+
+
 def choose_pick(frame: DepthFrame, grid: BinGrid, cfg: PickConfig = PickConfig(),
                 reachable: Callable[[np.ndarray], bool] | None = None,
-                avoid: Callable[[np.ndarray], bool] | None = None) -> PickResult:
+                avoid: Callable[[np.ndarray], bool] | None = None,
+                catalog: Sequence[tuple[Sequence[float], float]] | None = None) -> PickResult:
     """The box to pick next (highest valid top face) and its suction pose; never raises
     on bad frames. `reachable(world_point)` may veto points the arm cannot reach;
     `avoid(world_point)` marks where the caller will not pick now (a pick failed there, or
     its face is left for later). A face whose centre is avoided and that stands higher
-    against another face's edge puts that face last: the box left there may lie on it."""
+    against another face's edge puts that face last: the box left there may lie on it.
+
+    With `cfg.prefer == "pack"` and the `catalog` the pile is drawn from ((size, probability)
+    pairs: `Catalog.size_distribution`), a face of the same rank as the highest pickable one
+    and no more than `pack_band_m` below it is picked instead where its box packs better
+    (`pack_score` lower by `PACK_MARGIN`), the best such face whose suction point is valid."""
     depth = np.asarray(frame.depth)
     if depth.size == 0 or depth.shape != (frame.intrinsics.height, frame.intrinsics.width):
         return PickResult(False, f"depth image of shape {depth.shape} does not match the camera")
@@ -405,10 +458,40 @@ def choose_pick(frame: DepthFrame, grid: BinGrid, cfg: PickConfig = PickConfig()
             if point is not None:
                 touching = _touching_higher(face, grid, left_points if rank[k] == 2 else seen, cfg)
                 target, chosen = _target(face, point, grid, touching), k
+    if target is not None and cfg.prefer == "pack" and catalog:
+        target, chosen = _pack_better(faces, rank, rejected, chosen, target, grid, seen, left_points, cfg, catalog,
+                                      reachable, avoid)
     checked = [replace(f, rejected=why) for f, why in zip(faces, rejected)]
     if target is None:
         return PickResult(False, "no pickable face: " + "; ".join(sorted({f.rejected for f in checked})), faces=checked)
     return PickResult(True, "", target, faces=checked)
+
+
+def _pack_better(faces: list[TopFace], rank: list[int], rejected: list[str], chosen: int, target: PickTarget,
+                 grid: BinGrid, seen: PointsByX, left_points: PointsByX, cfg: PickConfig,
+                 catalog: Sequence[tuple[Sequence[float], float]],
+                 reachable: Callable[[np.ndarray], bool] | None,
+                 avoid: Callable[[np.ndarray], bool] | None) -> tuple[PickTarget, int]:
+    """`choose_pick`'s "pack" rule: the faces that "highest" passed over only for the one it
+    chose, as high as it within `pack_band_m` and of its rank, by `pack_score`; `rejected`
+    is updated in place."""
+    sizes = np.array([s for s, _ in catalog], dtype=np.float64)
+    probabilities = np.array([p for _, p in catalog], dtype=np.float64)
+    score = {}
+    floor = faces[chosen].center[2] - cfg.pack_band_m
+    for k, f in enumerate(faces):
+        if k == chosen or (rank[k] == rank[chosen] and rejected[k] == "a higher face was chosen" and f.center[2] >= floor):
+            score[k] = pack_score(f, sizes, probabilities, cfg.pack_size_tol_m)
+    best = score[chosen]
+    for k in sorted((k for k in score if score[k] < best - PACK_MARGIN), key=lambda k: score[k]):
+        point, why = _suction_point(faces[k], grid, seen, cfg, reachable, avoid)
+        if point is None:
+            rejected[k] = why
+            continue
+        touching = _touching_higher(faces[k], grid, left_points if rank[k] == 2 else seen, cfg)
+        rejected[chosen], rejected[k] = PACKS_BETTER, ""
+        return _target(faces[k], point, grid, touching), k
+    return target, chosen
 
 
 def _target(face: TopFace, point: np.ndarray, grid: BinGrid, touching: np.ndarray) -> PickTarget:
