@@ -42,6 +42,7 @@ from cell.planning.support import stands, support_map
 from cell.video import EpisodeRecorder, VideoOutput, VideoSettings
 from perception.camera import DepthFrame, Pose
 from perception.carry import came_along
+from perception.bin_map import RememberedBox, build_map
 from perception.heightmap import BinGrid, build_heightmap, close_gaps
 from perception.measure import BoxMeasurement, measure_box
 from perception.noise import SensorNoise, noise_profile
@@ -142,7 +143,10 @@ class Episode:
         # the rim band perception registers each frame on is that bin's own wall
         self.pick_config = replace(self.perception.picking, rim_wall_m=src.wall_thickness,
                                    cup_radius_m=cell_config.suction.cup_diameter / 2)
-        self.heightmap_config = replace(self.perception.heightmap, rim_wall_m=bins.packing.wall_thickness)
+        # the boxes the pile is drawn from, which a face seen may be (`[perception.picking] prefer = "pack"`)
+        self.pick_catalog = self.cell.catalog.size_distribution() if self.pick_config.prefer == "pack" else None
+        self.heightmap_config = replace(self.perception.heightmap, rim_wall_m=bins.packing.wall_thickness,
+                                        memory_reach_m=self.cell.catalog.max_edge)
         self.bin_size = self.frame.grid
         if cfg.deliberate:  # futures drawn from the pile's catalog, in this bin's cells
             from policy.deliberate import deliberate  # torch and numba: only a learned policy needs them
@@ -155,6 +159,8 @@ class Episode:
         self.policy.select(warm)
         self.placed: list[int] = []
         self.believed: list[PlacedBox] = []  # where the robot put each box, as it believes (adaptive clearance)
+        # ... as the packing-bin map remembers it (`[perception.heightmap] memory`), checked by every look
+        self.memory: list[RememberedBox] = []
         self.items: list[dict[str, Any]] = []
         self.failures: list[Failure] = []
         self.recorder: EpisodeRecorder | None = None
@@ -273,20 +279,23 @@ class Episode:
         why, retried = "", False
         for _ in range(PICK_ATTEMPTS):
             frame = self.look("source")
-            result = choose_pick(frame, self.source_grid, self.pick_config, reachable, avoid=near(failed + self.later))
+            result = choose_pick(frame, self.source_grid, self.pick_config, reachable, avoid=near(failed + self.later),
+                                 catalog=self.pick_catalog)
             top = pile_top(frame, self.source_grid, self.cell_config.bins.source.wall_thickness + self.cell.catalog.max_edge / 2)
             if top is not None:  # transfers keep a carried box above the pile as measured now
                 self.cell.set_pile_top(top)
             last_resort = False
             if not result.ok and result.faces and self.later:  # nothing else left: what was left for later
-                result = choose_pick(frame, self.source_grid, self.pick_config, reachable, avoid=near(failed))
+                result = choose_pick(frame, self.source_grid, self.pick_config, reachable, avoid=near(failed),
+                                     catalog=self.pick_catalog)
                 last_resort = True
             if not result.ok and result.faces and failed and not retried:
                 # every face seen failed in this item: the put-backs have moved the pile since,
                 # so each is tried once more (seed 4 at 0.7 cm ended here after 11 items)
                 failed.clear()
                 retried, last_resort = True, True
-                result = choose_pick(frame, self.source_grid, self.pick_config, reachable, avoid=near(failed))
+                result = choose_pick(frame, self.source_grid, self.pick_config, reachable, avoid=near(failed),
+                                     catalog=self.pick_catalog)
             if not result.ok:
                 return None, None, "source_empty" if not result.faces else f"unpickable: {result.reason}"
             target, err = result.target, self.noise.pick()
@@ -493,11 +502,18 @@ class Episode:
             return why
         truth_in_hand, told, true_payload = self.cell.true_box(box), self.cell.payload, self.cell.true_payload()
         packing = self.look_into_packing_bin()
-        hm = build_heightmap(packing, self.grid, self.heightmap_config)
+        memory_record = None
+        if self.heightmap_config.memory:  # the frames fused with the robot's placement memory (perception.bin_map)
+            mapped = build_map(packing, self.grid, self.memory, self.heightmap_config)
+            hm, self.memory, memory_record = mapped.heightmap, mapped.memory, mapped.record()
+        else:
+            hm = build_heightmap(packing, self.grid, self.heightmap_config)
         if not hm.ok:
             return f"no_heightmap: {hm.reason}"
         truth = true_heightmap(self.cell.true_boxes(), self.frame)
         hm_err = hm.heightmap * self.frame.cell - truth  # signed: over-reads cost space, under-reads boxes
+        if memory_record is not None:  # judging: how far the map reads below the truth (beyond its rounding)
+            memory_record["under_max_mm"] = _mm(max(0.0, -float(hm_err.min()) - hm.round_margin_m))
         planned_on = close_gaps(hm.heightmap, self.heightmap_config.close_gaps_cells, self.bin_size[2])
         sigmas, vetoed = self.sigmas(m, hm.noisy), 0
         for size in self.planned_sizes(m, sigmas):
@@ -532,6 +548,9 @@ class Episode:
         x, y = target[:2] - self.frame.origin[:2]
         self.believed.append(PlacedBox(x - bx / 2, x + bx / 2, y - by / 2, y + by / 2, plan.placement.z * c + m.height,
                                        0.0 if sigmas is None else max(sigmas.across_length, sigmas.across_width)))
+        if self.heightmap_config.memory:  # the measured box where it was released, its top checked by the next look
+            self.memory.append(RememberedBox(box, (m.length, m.width, m.height), (float(x), float(y)), plan.yaw,
+                                             plan.placement.z * c))
         final = self.cell.true_box(box)
         failures = [Failure(item, OUTCOME_KINDS[outcome.failure], outcome.detail)] if outcome.failure else []
         neighbours = {j: self.cell.true_box(j) for j in before}
@@ -570,6 +589,7 @@ class Episode:
             "trajectory_m": round(self.cell.tcp_path_m - self.item_started[1], 4),  # the TCP's path
             "plans_rejected": vetoed,
             "failures": [f.kind for f in failures],
+            **({} if memory_record is None else {"memory": memory_record}),
         })
         return "failure" if failures else None
 
