@@ -513,19 +513,22 @@ class Cell:
                 self._line(self._current_pose(), lifted, mc.max_tcp_speed, monitor=mon)
         if (loads or failure or carried) and not mon.dropped:
             box = self.suction.held
-            # a box stuck in the pile or one the arm cannot lift along this path goes back where
-            # it was, its hold watched as on every carrying move (a seal that breaks on the way is a drop)
-            self._line(self._current_pose(), start, mc.lift_speed, monitor=mon)
-            if mon.dropped:
-                return None
+            # a box stuck in the pile or one the arm cannot lift along this path goes back down
+            # into its own nest, its hold watched: a seal that breaks on the way (the load that
+            # stopped the lift is near the cup's rating) lets it fall back where it lay, which the
+            # record says; where it ends is judged like any box's (`Episode.judge_lost`)
+            back = _Monitor()
+            self._line(self._current_pose(), start, mc.lift_speed, monitor=back)
+            let_go = f"; it let go on the way back down ({back.dropped})" if back.dropped else ""
             self.suction.release()
             self._hold(mc.release_dwell, _Monitor())
             self._line(self._current_pose(), lifted, mc.max_tcp_speed)
             if failure:
-                return "ik", f"lifting box {box}: {failure}; put back"
+                return "ik", f"lifting box {box}: {failure}; put back{let_go}"
             if carried:
-                return "carried", f"box {box} lifted{' and held up again' if shown else ''}: {carried}; put back"
-            return "stuck", f"box {box} loaded the cup with {loads[0][0]:.0f} N, {loads[0][1]:.2f} N m lifting it; put back"
+                return "carried", f"box {box} lifted{' and held up again' if shown else ''}: {carried}; put back{let_go}"
+            return "stuck", (f"box {box} loaded the cup with {loads[0][0]:.0f} N, {loads[0][1]:.2f} N m lifting it; "
+                             f"put back{let_go}")
         return None
 
     def _lift_poses(self, start: np.ndarray, up: np.ndarray, yaw: float) -> tuple[TcpPose, TcpPose]:
