@@ -495,7 +495,7 @@ def test_sweep_rows_total_the_physics_warnings_and_old_records_count_none():
     rows = sweep_rows([old, record(1, physics_warnings={"contactfull": 2, "badqacc": 1}), record(2)])
     assert len(rows) == 1 and rows[0]["physics_warnings"] == 3
     header, _, line = markdown_table(rows, [old]).splitlines()
-    assert header.endswith("| physics warnings |") and line.endswith("| 3 |")
+    assert header.split(" | ")[11] == "physics warnings" and line.split(" | ")[11] == "3"
     assert record(3)["physics_warnings"] == {}
 
 

@@ -205,7 +205,7 @@ def test_run_with_the_plugin(tmp_path, sparse, capsys):
 def test_an_infeasible_action_in_an_episode_is_its_recorded_error(tmp_path, sparse, capsys, name):
     argv = ["run", "--policy", f"{BAD}:{name}", "--noise", "none", "--max-items", "1", "--config", str(sparse),
             "--out", str(tmp_path)]
-    assert main(argv) == 0
+    assert main(argv) == 1  # every episode ended in error: the run says so, its record is kept
     (r,) = read_jsonl(tmp_path / "episodes.jsonl")
     assert r["end_reason"] == "error" and not r["success"]
     assert r["error"].startswith(f"InputError: policy {BAD}:{name} returned action"), r["error"]

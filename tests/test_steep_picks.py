@@ -159,7 +159,7 @@ def test_a_face_stuck_in_the_pile_is_left_for_later_items(monkeypatch):
     def face(p):
         return TopFace(center=p, normal=up, length=0.1, width=0.08, yaw=0.0, tilt_deg=0.0, pixels=1000, spread_m=0.0)
 
-    def fake_choose(frame, grid, cfg, reachable=None, avoid=None):
+    def fake_choose(frame, grid, cfg, reachable=None, avoid=None, catalog=None):
         faces = [face(p) for p in pile]
         for p in pile:
             if reachable(p) and not avoid(p):
