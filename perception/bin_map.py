@@ -38,9 +38,9 @@ from typing import Sequence
 import cv2
 import numpy as np
 
-from perception.camera import DepthFrame, valid_depth
+from perception.camera import DepthFrame
 from perception.fusion import fuse_views
-from perception.heightmap import BinGrid, HeightmapConfig, HeightmapResult, _invalid, _view, heights_to_cells
+from perception.heightmap import BinGrid, HeightmapConfig, HeightmapResult, _invalid, heights_to_cells, usable_views
 
 
 MOVED_SHARE = 0.2  # a remembered box whose seen top cells show what it stands on more often than this has moved
@@ -235,21 +235,8 @@ def build_map(frames: DepthFrame | Sequence[DepthFrame], grid: BinGrid, memory: 
               cfg: HeightmapConfig = HeightmapConfig()) -> MapResult:
     """`build_heightmap` of the frames, its hidden cells filled from the checked memory where
     it explains them (module docstring); never raises on bad frames."""
-    frames = [frames] if isinstance(frames, DepthFrame) else list(frames)
     L, W, H = grid.shape
-    views, problems = [], []
-    for f in frames:
-        depth = np.asarray(f.depth)
-        if depth.size == 0 or depth.shape != (f.intrinsics.height, f.intrinsics.width):
-            problems.append(f"{f.name or 'frame'}: depth of shape {depth.shape} does not match the camera")
-        elif not valid_depth(depth).any():
-            problems.append(f"{f.name or 'frame'}: no valid depth pixels")
-        else:
-            view = _view(f, grid, cfg)
-            if view.coverage < cfg.min_coverage:
-                problems.append(f"{f.name or 'frame'}: sees only {view.coverage:.0%} of the bin")
-            else:
-                views.append(view)
+    views, problems = usable_views(frames, grid, cfg)
     none = np.zeros((L, W), bool)
     if not views:
         return MapResult(_invalid(grid, "; ".join(problems) or "no frames"), list(memory), [], none, 0, True)

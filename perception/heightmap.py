@@ -312,18 +312,11 @@ def _view(frame: DepthFrame, grid: BinGrid, cfg: HeightmapConfig) -> ViewEvidenc
     return ViewEvidence(measured, shadow, float(np.isfinite(measured).mean()), noise, passes > 1)
 
 
-def build_heightmap(
-    frames: DepthFrame | Sequence[DepthFrame], grid: BinGrid, cfg: HeightmapConfig = HeightmapConfig()
-) -> HeightmapResult:
-    """Heightmap of the bin seen in one or more frames; flags bad frames, never raises.
-
-    Several views fuse cell by cell (perception.fusion): a view that sees a cell gives
-    its height, a cell no view sees takes the lowest bound; `occluded` marks the cells
-    no view sees."""
-    frames = [frames] if isinstance(frames, DepthFrame) else list(frames)
-    L, W, H = grid.shape
+def usable_views(frames: DepthFrame | Sequence[DepthFrame], grid: BinGrid, cfg: HeightmapConfig):
+    """Each frame's view of the bin, and why a frame was left out (its depth does not match its
+    camera, has no valid pixel, or sees less than `min_coverage` of the bin)."""
     views, problems = [], []
-    for f in frames:
+    for f in [frames] if isinstance(frames, DepthFrame) else list(frames):
         depth = np.asarray(f.depth)
         if depth.size == 0 or depth.shape != (f.intrinsics.height, f.intrinsics.width):
             problems.append(f"{f.name or 'frame'}: depth of shape {depth.shape} does not match the camera")
@@ -335,6 +328,19 @@ def build_heightmap(
                 problems.append(f"{f.name or 'frame'}: sees only {view.coverage:.0%} of the bin")
             else:
                 views.append(view)
+    return views, problems
+
+
+def build_heightmap(
+    frames: DepthFrame | Sequence[DepthFrame], grid: BinGrid, cfg: HeightmapConfig = HeightmapConfig()
+) -> HeightmapResult:
+    """Heightmap of the bin seen in one or more frames; flags bad frames, never raises.
+
+    Several views fuse cell by cell (perception.fusion): a view that sees a cell gives
+    its height, a cell no view sees takes the lowest bound; `occluded` marks the cells
+    no view sees."""
+    L, W, H = grid.shape
+    views, problems = usable_views(frames, grid, cfg)
     if not views:
         return _invalid(grid, "; ".join(problems) or "no frames")
     least = cfg.ceil_tolerance * grid.cell

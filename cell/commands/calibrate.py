@@ -36,15 +36,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def calibration_out(path: str) -> Path:
     """InputError unless `path` is a .toml file that can be written; creates nothing."""
-    from cell.records import check_out_dir
+    from cell.commands.episode_args import output_file
 
-    out = Path(path)
-    if out.suffix.lower() != ".toml":
-        raise InputError(f"calibration output must be a .toml file, got {path}")
-    if out.is_dir():
-        raise InputError(f"calibration output {path} is a folder")
-    check_out_dir(out.parent)
-    return out
+    return output_file(path, ".toml", "calibration")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -155,11 +155,16 @@ def positive_episodes(n: int) -> int:
     return n
 
 
-def video_path(path: str) -> Path:
+def output_file(path: str, suffix: str, what: str) -> Path:
+    """InputError unless `path` is a `suffix` file that can be written; creates nothing."""
     out = Path(path)
-    if out.suffix.lower() != ".mp4":
-        raise InputError(f"video output must be an .mp4 file, got {path}")
+    if out.suffix.lower() != suffix:
+        raise InputError(f"{what} output must be a{'n' if suffix[1] in 'aeiom' else ''} {suffix} file, got {path}")
     if out.is_dir():
-        raise InputError(f"video output {path} is a folder")
+        raise InputError(f"{what} output {path} is a folder")
     check_out_dir(out.parent)
     return out
+
+
+def video_path(path: str) -> Path:
+    return output_file(path, ".mp4", "video")
