@@ -535,8 +535,8 @@ class Episode:
         before = {j: self.cell.true_box(j).pos.copy() for j in self.placed}
         # measure_box's yaw is in the cup's xy plane, whose y axis is the world's yaw - 90 deg
         grasp = Grasp(offset=np.array([m.offset[0], m.offset[1], m.height]), yaw=-m.yaw, footprint=(m.length, m.width))
-        target = self.in_footprint(self.cell.off_the_walls(plan.target, plan.yaw, grasp), plan.placement, planned_on,
-                                   (m.width, m.length) if plan.placement.rotated else (m.length, m.width))
+        c, (bx, by) = self.frame.cell, ((m.width, m.length) if plan.placement.rotated else (m.length, m.width))
+        target = self.in_footprint(self.cell.off_the_walls(plan.target, plan.yaw, grasp), plan.placement, planned_on, (bx, by))
         outcome = self.cell.place(target, plan.yaw, grasp, seen=self.surfaces_beside(planned_on, plan.placement))
         if outcome.failure in ("ik", "set_down"):  # the box is still in the hand: not placed, nothing to judge
             self.failures.append(Failure(item, OUTCOME_KINDS[outcome.failure], f"place: {outcome.detail}"))
@@ -544,7 +544,6 @@ class Episode:
         self.carried(outcome.max_contact_force, failed=outcome.failure is not None)
         self.cell.settle(self.cfg.settle_s)
         self.placed.append(box)
-        c, (bx, by) = self.frame.cell, ((m.width, m.length) if plan.placement.rotated else (m.length, m.width))
         x, y = target[:2] - self.frame.origin[:2]
         self.believed.append(PlacedBox(x - bx / 2, x + bx / 2, y - by / 2, y + by / 2, plan.placement.z * c + m.height,
                                        0.0 if sigmas is None else max(sigmas.across_length, sigmas.across_width)))
