@@ -43,7 +43,7 @@ from cell.video import EpisodeRecorder, VideoOutput, VideoSettings
 from perception.camera import DepthFrame, Pose
 from perception.carry import came_along
 from perception.bin_map import RememberedBox, build_map
-from perception.heightmap import BinGrid, build_heightmap, close_gaps
+from perception.heightmap import BinGrid, HeightmapResult, build_heightmap, close_gaps
 from perception.measure import BoxMeasurement, measure_box
 from perception.noise import SensorNoise, noise_profile
 from perception.picking import TopFace, choose_pick, pile_top
@@ -407,14 +407,17 @@ class Episode:
 
     def plan(self, heightmap: np.ndarray, cells: tuple[int, int, int], box_m: tuple[float, float],
              tolerance_cells: int = 0, sigmas: SideSigmas | None = None,
-             seen: np.ndarray | None = None) -> tuple[Observation, Plan | None, int]:
+             seen: np.ndarray | None = None, taken: frozenset[tuple[int, int, bool]] = frozenset()
+             ) -> tuple[Observation, Plan | None, int]:
         """The policy's choice on the measured heightmap, and how many of its choices were
         vetoed first: a choice whose footprint lacks the adaptive clearance of the sides that
         face something, or that the measured support under the box itself (`box_m`, its
         measured length and width) would not carry (`cell.planning.support`, cells within
         `tolerance_cells` below carrying), is masked out and the policy asked again. No plan
         with vetoes is `no_stable_fit`, no plan without `no_fit`. The clearance looks at what
-        the cameras `seen` (default `heightmap`), before the planner's gap closing."""
+        the cameras `seen` (default `heightmap`), before the planner's gap closing. A choice at a
+        corner and orientation in `taken` (where a set-down found the slot occupied) is masked
+        out without counting as a veto."""
         t = time.perf_counter()
         obs = build_observation(heightmap, self.bin_size, cells)
         support = support_map(heightmap, self.cfg.support_erosion_cells)
@@ -424,7 +427,7 @@ class Episode:
             action = self.policy.select(obs)
             p = decode_action(obs, action)
             box_xy = box_m[::-1] if p.rotated else box_m
-            fit = self.fit(heightmap if seen is None else seen, p, box_xy, sigmas)
+            fit = None if (p.x, p.y, p.rotated) in taken else self.fit(heightmap if seen is None else seen, p, box_xy, sigmas)
             if fit is not None and stands(support, p, self.cfg.support_margin_cells, tolerance_cells,
                                           (box_xy[0] / c, box_xy[1] / c),
                                           (p.x + fit.centre[0], p.y + fit.centre[1])):
@@ -433,8 +436,28 @@ class Episode:
                 return obs, Plan(p, fit, target, np.pi / 2 if p.rotated else 0.0, decision_ms), vetoed
             mask = obs.action_mask.copy()
             mask.flat[action] = False
-            obs, vetoed = replace(obs, action_mask=mask), vetoed + 1
+            obs, vetoed = replace(obs, action_mask=mask), vetoed + ((p.x, p.y, p.rotated) not in taken)
         return obs, None, vetoed
+
+    def choose(self, planned_on: np.ndarray, hm: HeightmapResult, m: BoxMeasurement, sigmas: SideSigmas | None,
+               depth: np.ndarray, taken: frozenset[tuple[int, int, bool]] = frozenset()
+               ) -> tuple[Observation, Plan | None, tuple[float, float], int]:
+        """The plan for the measured box `m` on the map: each planned size in turn (the adaptive
+        clearance's, widest first) until one has a plan; with the size and the vetoes it took.
+        The video shows it over the packing camera's `depth`."""
+        vetoed = 0
+        for size in self.planned_sizes(m, sigmas):
+            obs, plan, rejected = self.plan(planned_on, self.item_cells(size, m), (m.length, m.width),
+                                            self.cfg.support_noisy_tolerance_cells if hm.noisy else 0, sigmas,
+                                            hm.heightmap, taken)
+            vetoed += rejected
+            if plan is not None:
+                break
+        self.plans_rejected += vetoed
+        if self.recorder is not None:
+            chosen = None if plan is None else (plan.placement.x, plan.placement.y, plan.placement.l, plan.placement.w)
+            self.recorder.set_plan(depth, planned_on, self.bin_size[2], obs.ems_raw[: obs.n_ems], chosen)
+        return obs, plan, size, vetoed
 
     def in_footprint(self, target: np.ndarray, p: Placement, heightmap: np.ndarray, box_xy: tuple[float, float]) -> np.ndarray:
         """`target` (world, the box's bottom centre) moved back, where the map shows something
@@ -515,19 +538,8 @@ class Episode:
         if memory_record is not None:  # judging: how far the map reads below the truth (beyond its rounding)
             memory_record["under_max_mm"] = _mm(max(0.0, -float(hm_err.min()) - hm.round_margin_m))
         planned_on = close_gaps(hm.heightmap, self.heightmap_config.close_gaps_cells, self.bin_size[2])
-        sigmas, vetoed = self.sigmas(m, hm.noisy), 0
-        for size in self.planned_sizes(m, sigmas):
-            cells = self.item_cells(size, m)
-            obs, plan, rejected = self.plan(planned_on, cells, (m.length, m.width),
-                                            self.cfg.support_noisy_tolerance_cells if hm.noisy else 0, sigmas,
-                                            hm.heightmap)
-            vetoed += rejected
-            if plan is not None:
-                break
-        self.plans_rejected += vetoed
-        if self.recorder is not None:
-            chosen = None if plan is None else (plan.placement.x, plan.placement.y, plan.placement.l, plan.placement.w)
-            self.recorder.set_plan(packing[0].depth, planned_on, self.bin_size[2], obs.ems_raw[: obs.n_ems], chosen)
+        sigmas = self.sigmas(m, hm.noisy)
+        obs, plan, size, vetoed = self.choose(planned_on, hm, m, sigmas, packing[0].depth)
         if plan is None:
             if not vetoed:  # judged on the truth: would the same item have fitted the true surface?
                 self.false_no_fit = fits_on_truth(truth, self.frame, self.item_cells(self.planned_sizes(m, sigmas)[0], m))
@@ -535,11 +547,29 @@ class Episode:
         before = {j: self.cell.true_box(j).pos.copy() for j in self.placed}
         # measure_box's yaw is in the cup's xy plane, whose y axis is the world's yaw - 90 deg
         grasp = Grasp(offset=np.array([m.offset[0], m.offset[1], m.height]), yaw=-m.yaw, footprint=(m.length, m.width))
-        c, (bx, by) = self.frame.cell, ((m.width, m.length) if plan.placement.rotated else (m.length, m.width))
-        target = self.in_footprint(self.cell.off_the_walls(plan.target, plan.yaw, grasp), plan.placement, planned_on, (bx, by))
-        outcome = self.cell.place(target, plan.yaw, grasp, seen=self.surfaces_beside(planned_on, plan.placement))
+        taken: list[dict[str, Any]] = []  # slots a set-down found occupied, the box brought back up
+        while True:
+            p, c = plan.placement, self.frame.cell
+            bx, by = (m.width, m.length) if p.rotated else (m.length, m.width)
+            target = self.in_footprint(self.cell.off_the_walls(plan.target, plan.yaw, grasp), p, planned_on, (bx, by))
+            outcome = self.cell.place(target, plan.yaw, grasp, seen=self.surfaces_beside(planned_on, p))
+            if outcome.failure != "set_down":
+                break
+            taken.append({"plan": {k: getattr(p, k) for k in ("x", "y", "z", "rotated")}, **outcome.set_down,
+                          "detail": outcome.detail})
+            if len(taken) > self.cfg.set_down_replans:
+                break
+            corners = frozenset((t["plan"]["x"], t["plan"]["y"], t["plan"]["rotated"]) for t in taken)
+            obs, replanned, size, rejected = self.choose(planned_on, hm, m, sigmas, packing[0].depth, corners)
+            vetoed += rejected
+            if replanned is None:
+                break
+            self.carried(outcome.max_contact_force)  # the way back up with the box: a carrying move that went on
+            plan = replanned
+        cells = self.item_cells(size, m)
         if outcome.failure in ("ik", "set_down"):  # the box is still in the hand: not placed, nothing to judge
-            self.failures.append(Failure(item, OUTCOME_KINDS[outcome.failure], f"place: {outcome.detail}"))
+            tried = f"; {len(taken)} slots tried" if len(taken) > 1 else ""
+            self.failures.append(Failure(item, OUTCOME_KINDS[outcome.failure], f"place: {outcome.detail}{tried}"))
             return "failure"
         self.carried(outcome.max_contact_force, failed=outcome.failure is not None)
         self.cell.settle(self.cfg.settle_s)
@@ -576,6 +606,7 @@ class Episode:
             "placement_error_mm": _mm(np.linalg.norm(final.bottom_center[:2] - target[:2])),
             "yaw_error_deg": axis_yaw_error(plan.yaw, final, self.cell_config.judge.misplaced_mm),
             "set_down": outcome.set_down,  # where the wrist felt the support against the plan; a retry's shift
+            "set_down_replanned": taken,  # plans whose slot the set-down found occupied, before this one
             "heightmap_error_mm": heightmap_errors(hm_err),
             "max_contact_n": round(outcome.max_contact_force, 3),
             # what the controller was told hangs on the cup against the truth (cell.robot.payload)

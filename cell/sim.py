@@ -167,7 +167,7 @@ class PickOutcome:
 class PlaceOutcome:
     ok: bool
     box: int | None
-    failure: str | None  # "ik", "drop", "collision", "not_holding"
+    failure: str | None  # "ik", "drop", "collision", "not_holding", "set_down"
     detail: str = ""
     max_contact_force: float = 0.0  # N, carried box against anything while placing
     rest_time_s: float | None = None  # after release, until the box stays below 1 mm/s
@@ -728,8 +728,8 @@ class Cell:
         `in_bin_speed` while the box's bottom is over everything the robot saw around the
         footprint (`seen`: the world z of each surface there higher than the target) by
         `slow_distance`, feeling past each of those heights, until the wrist feels the support.
-        No support, or one met twice too high, is a `set_down` failure with the box still in
-        the hand: never a blind release."""
+        No support, or one met twice too high, is a `set_down` outcome with the box still in
+        the hand, lifted back over the bin (the episode may plan it elsewhere): never a blind release."""
         t0, mc = self.data.time, self.config.motion
         box = self.suction.held
         if box is None:
@@ -754,6 +754,8 @@ class Cell:
             failure = self._set_down(target, yaw, grasp, reach, tool_yaw, slow_z, levels, mon, set_down)
         if not failure and not mon.dropped:
             self._hold(mc.in_position_dwell, mon)
+        if failure and failure[0] == "set_down" and not mon.dropped:  # still in the cup: straight back up, to place elsewhere
+            self._line(self._current_pose(), above, mc.approach_speed, monitor=mon)
         if mon.dropped:
             return self._place_outcome(box, False, "drop", mon.dropped, mon, None, t0, set_down)
         if failure:

@@ -215,3 +215,36 @@ def test_a_box_the_cup_lets_go_of_while_it_is_put_back_is_a_dropped_box():
     assert [(f.kind, f.detail) for f in ep.failures] == [("dropped", "put back: box 0: suction pull 80 N > 75 N")]
     assert ep.moves == 1
     ep.cameras.close()
+
+
+def test_a_slot_the_set_down_found_taken_is_planned_elsewhere_then_the_box_is_kept_in_the_hand():
+    """Every set-down meets something above its plan (a stand-in for `Cell.place`): the box,
+    still in the cup, is planned elsewhere with each taken corner masked out, at most
+    `set_down_replans` times or until no plan is left, then the episode ends in `set_down`
+    naming the taken slots;
+    nothing is let go. The pick and the station are stand-ins, the packing bin's view is real."""
+    from cell.config import CellConfig, PileConfig
+    from cell.episode import Episode
+    from cell.episode_config import EpisodeConfig
+    from cell.sim import PlaceOutcome
+    from perception.measure import BoxMeasurement
+
+    ep = Episode(CellConfig(pile=PileConfig(min_boxes=1, fill_ratio=0.0)),
+                 EpisodeConfig(policy="bestfit", noise="none", set_down_replans=2))
+    m = BoxMeasurement(True, "", length=0.10, width=0.08, height=0.05, offset=np.zeros(2))
+    ep.cell.suction.held = 0  # the cup holds box 0
+    ep.pick_and_measure = lambda: (0, m, "")
+    aimed = []
+
+    def place(target, yaw, grasp, seen=()):
+        aimed.append(target[:2].copy())
+        return PlaceOutcome(False, 0, "set_down", "met something 30 mm above the plan again", 0.0,
+                            set_down={"above_plan_mm": 30.0, "retried": True})
+
+    ep.cell.place = place
+    assert ep.step(0) == "failure"
+    # the empty bin is one EMS: its corner in both orientations, then no plan is left
+    assert len(aimed) == 2 and not np.allclose(aimed[0], aimed[1])
+    assert [f.kind for f in ep.failures] == ["set_down"] and "2 slots tried" in ep.failures[0].detail
+    assert ep.plans_rejected == 0 and ep.moves == 1  # a masked corner is no veto; the lift back up was a carrying move
+    ep.cameras.close()

@@ -1,5 +1,6 @@
 """The set-down under physics: the wrist feels the support, wherever it really is; a box that
-meets something above its plan is moved away once, then the cell stops with the box in the hand;
+meets something above its plan is moved away once, then brought back up in the hand, to be
+placed elsewhere;
 a box released half over an edge slides off and the judge calls it `misplaced`."""
 
 from __future__ import annotations
@@ -72,6 +73,12 @@ def test_a_box_planned_where_another_stands_is_moved_once_then_kept_in_the_hand(
     assert outcome.set_down["retried"] and outcome.set_down["blocked_mm"] > 20.0
     assert np.linalg.norm(outcome.set_down["shift_mm"]) == pytest.approx(1000 * CellConfig().motion.set_down_shift, rel=1e-3)
     assert cell.held == box
+    # brought straight back up over the bin, still held: the episode can plan it elsewhere
+    assert cell.tcp_pose()[0][2] == pytest.approx(cell.transfer_z["packing"], abs=0.005)
+    elsewhere = _floor(cell, dx=0.12)
+    assert cell.place(elsewhere, 0.0, grasp).ok
+    cell.settle(1.0)
+    assert np.linalg.norm(cell.true_box(box).bottom_center[:2] - elsewhere[:2]) < 0.01
 
 
 def test_no_support_within_the_search_is_a_failure_not_a_blind_release():
