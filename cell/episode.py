@@ -547,17 +547,17 @@ class Episode:
         before = {j: self.cell.true_box(j).pos.copy() for j in self.placed}
         # measure_box's yaw is in the cup's xy plane, whose y axis is the world's yaw - 90 deg
         grasp = Grasp(offset=np.array([m.offset[0], m.offset[1], m.height]), yaw=-m.yaw, footprint=(m.length, m.width))
-        taken: list[dict[str, Any]] = []  # slots a set-down found occupied, the box brought back up
+        taken: list[dict[str, Any]] = []  # slots found occupied or out of reach, the box brought back up
         while True:
             p, c = plan.placement, self.frame.cell
             bx, by = (m.width, m.length) if p.rotated else (m.length, m.width)
             target = self.in_footprint(self.cell.off_the_walls(plan.target, plan.yaw, grasp), p, planned_on, (bx, by))
             outcome = self.cell.place(target, plan.yaw, grasp, seen=self.surfaces_beside(planned_on, p))
-            if outcome.failure != "set_down":
+            if not outcome.retreated:
                 break
-            taken.append({"plan": {k: getattr(p, k) for k in ("x", "y", "z", "rotated")}, **outcome.set_down,
-                          "detail": outcome.detail})
-            if len(taken) > self.cfg.set_down_replans:
+            taken.append({"plan": {k: getattr(p, k) for k in ("x", "y", "z", "rotated")}, "kind": outcome.failure,
+                          **outcome.set_down, "detail": outcome.detail})
+            if len(taken) > self.cfg.place_replans:
                 break
             corners = frozenset((t["plan"]["x"], t["plan"]["y"], t["plan"]["rotated"]) for t in taken)
             obs, replanned, size, rejected = self.choose(planned_on, hm, m, sigmas, packing[0].depth, corners)
@@ -606,7 +606,7 @@ class Episode:
             "placement_error_mm": _mm(np.linalg.norm(final.bottom_center[:2] - target[:2])),
             "yaw_error_deg": axis_yaw_error(plan.yaw, final, self.cell_config.judge.misplaced_mm),
             "set_down": outcome.set_down,  # where the wrist felt the support against the plan; a retry's shift
-            "set_down_replanned": taken,  # plans whose slot the set-down found occupied, before this one
+            "replanned": taken,  # plans whose slot the set-down found occupied or the arm could not reach, before this one
             "heightmap_error_mm": heightmap_errors(hm_err),
             "max_contact_n": round(outcome.max_contact_force, 3),
             # what the controller was told hangs on the cup against the truth (cell.robot.payload)

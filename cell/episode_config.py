@@ -83,10 +83,11 @@ class EpisodeConfig:
     support_margin_cells: float = within(0.5, "[0, 10]")
     support_erosion_cells: int = within(1, "[0, 10]")
     support_noisy_tolerance_cells: int = within(1, "[0, 10]")  # on a noisy heightmap, cells this close below carry too
-    # a set-down that met something above its plan twice (the slot the map showed is not there:
-    # at 0 cm a neighbour placed 1-2 mm into it) brings the box back up; the policy then places
-    # it elsewhere, its choices at the taken corners masked, at most this many times
-    set_down_replans: int = within(2, "[0, 10]")
+    # a placement the arm could not finish with the box still in the cup (the set-down met
+    # something above its plan twice: at 0 cm a neighbour placed 1-2 mm into the slot; or the
+    # way down was out of reach) brings the box back up; the policy then places it elsewhere,
+    # its choices at the corners tried masked, at most this many times
+    place_replans: int = within(2, "[0, 10]")
 
     def __post_init__(self) -> None:
         """InputError for values no experiment means."""

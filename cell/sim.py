@@ -176,6 +176,9 @@ class PlaceOutcome:
     # how the set-down went (`Cell._set_down`): where the wrist felt the support against the
     # plan (above_plan_mm, from the encoders), and after a touch too high the retry's shift
     set_down: dict[str, Any] = field(default_factory=dict)
+    # a failure with the box still in the cup and the arm back over the packing bin (or never in
+    # it): another placement can start from here
+    retreated: bool = False
 
 
 @dataclass
@@ -745,21 +748,22 @@ class Cell:
         slow_z = (levels[0] if levels else float(target[2])) + mc.slow_distance
         rim = TcpPose(np.array([*target[:2], max(slow_z, self._rim("packing") + mc.clearance)]) - reach, tool_yaw)
         above = TcpPose(np.array([rim.pos[0], rim.pos[1], self.transfer_z["packing"]]), tool_yaw)
-        mon = _Monitor()
-        failure = self._transfer(above, "packing", monitor=mon) or self._line(above, rim, mc.max_tcp_speed, monitor=mon)
-        if not failure and not mon.dropped:
+        mon, set_down = _Monitor(), {}
+        unreachable = self._transfer(above, "packing", monitor=mon) or self._line(above, rim, mc.max_tcp_speed, monitor=mon)
+        entered = unreachable is None  # the box is in the packing bin, over its target
+        failure: tuple[str, str] | None = None if entered else ("ik", unreachable)
+        if entered and not mon.dropped:
             self._wait_in_position(rim, mon)
-        set_down: dict[str, Any] = {}
-        if not failure and not mon.dropped:
             failure = self._set_down(target, yaw, grasp, reach, tool_yaw, slow_z, levels, mon, set_down)
         if not failure and not mon.dropped:
             self._hold(mc.in_position_dwell, mon)
-        if failure and failure[0] == "set_down" and not mon.dropped:  # still in the cup: straight back up, to place elsewhere
-            self._line(self._current_pose(), above, mc.approach_speed, monitor=mon)
+        # still in the cup: straight back up over the bin, from where another placement can start
+        retreated = bool(failure) and (not entered or mon.dropped or
+                                       self._line(self._current_pose(), above, mc.approach_speed, monitor=mon) is None)
         if mon.dropped:
             return self._place_outcome(box, False, "drop", mon.dropped, mon, None, t0, set_down)
         if failure:
-            return self._place_outcome(box, False, *failure, mon, None, t0, set_down)
+            return dataclasses.replace(self._place_outcome(box, False, *failure, mon, None, t0, set_down), retreated=retreated)
         self.suction.release()
         after = _Monitor()
         release_time = self.data.time

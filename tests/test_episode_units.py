@@ -217,10 +217,11 @@ def test_a_box_the_cup_lets_go_of_while_it_is_put_back_is_a_dropped_box():
     ep.cameras.close()
 
 
-def test_a_slot_the_set_down_found_taken_is_planned_elsewhere_then_the_box_is_kept_in_the_hand():
-    """Every set-down meets something above its plan (a stand-in for `Cell.place`): the box,
+def test_a_slot_out_of_reach_or_found_taken_is_planned_elsewhere_then_the_box_is_kept_in_the_hand():
+    """The way down is out of reach, then the set-down meets something above its plan (a
+    stand-in for `Cell.place`): the box,
     still in the cup, is planned elsewhere with each taken corner masked out, at most
-    `set_down_replans` times or until no plan is left, then the episode ends in `set_down`
+    `place_replans` times or until no plan is left, then the episode ends in `set_down`
     naming the taken slots;
     nothing is let go. The pick and the station are stand-ins, the packing bin's view is real."""
     from cell.config import CellConfig, PileConfig
@@ -230,7 +231,7 @@ def test_a_slot_the_set_down_found_taken_is_planned_elsewhere_then_the_box_is_ke
     from perception.measure import BoxMeasurement
 
     ep = Episode(CellConfig(pile=PileConfig(min_boxes=1, fill_ratio=0.0)),
-                 EpisodeConfig(policy="bestfit", noise="none", set_down_replans=2))
+                 EpisodeConfig(policy="bestfit", noise="none", place_replans=2))
     m = BoxMeasurement(True, "", length=0.10, width=0.08, height=0.05, offset=np.zeros(2))
     ep.cell.suction.held = 0  # the cup holds box 0
     ep.pick_and_measure = lambda: (0, m, "")
@@ -238,8 +239,10 @@ def test_a_slot_the_set_down_found_taken_is_planned_elsewhere_then_the_box_is_ke
 
     def place(target, yaw, grasp, seen=()):
         aimed.append(target[:2].copy())
+        if len(aimed) == 1:  # out of reach on the way down, brought back up
+            return PlaceOutcome(False, 0, "ik", "unreachable: TCP target", retreated=True)
         return PlaceOutcome(False, 0, "set_down", "met something 30 mm above the plan again", 0.0,
-                            set_down={"above_plan_mm": 30.0, "retried": True})
+                            set_down={"above_plan_mm": 30.0, "retried": True}, retreated=True)
 
     ep.cell.place = place
     assert ep.step(0) == "failure"

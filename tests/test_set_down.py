@@ -72,7 +72,7 @@ def test_a_box_planned_where_another_stands_is_moved_once_then_kept_in_the_hand(
     assert outcome.failure == "set_down" and "again" in outcome.detail, outcome
     assert outcome.set_down["retried"] and outcome.set_down["blocked_mm"] > 20.0
     assert np.linalg.norm(outcome.set_down["shift_mm"]) == pytest.approx(1000 * CellConfig().motion.set_down_shift, rel=1e-3)
-    assert cell.held == box
+    assert cell.held == box and outcome.retreated
     # brought straight back up over the bin, still held: the episode can plan it elsewhere
     assert cell.tcp_pose()[0][2] == pytest.approx(cell.transfer_z["packing"], abs=0.005)
     elsewhere = _floor(cell, dx=0.12)
