@@ -28,9 +28,12 @@ The arm moves only by its position actuators tracking `motion.time_scale` trajec
 (velocity feed-forward folded into the position command, gravity compensation of arm
 and payload); boxes move only by contact, gravity and the suction weld. With
 `physics.sleep`, resting boxes sleep (MuJoCo islands) and wake on contact, which keeps
-a still pile nearly free. Transfers run at `transfer_z[region]`, computed from the rims and the
-pile height at construction (the cell's safety layout), over the source bin then from the
-pile's top as the overhead camera measures it (`set_pile_top`).
+a still pile nearly free. Transfers keep the carried box `motion.clearance` above the rims
+and the pile: over the packing bin from the box's measured height below the cup (the grasp
+`place` is given), over the source bin and to the station, where the box is not measured yet,
+from the catalog's longest edge (`transfer_z`, over the source bin from the pile's top as the
+overhead camera measures it, `set_pile_top`). `check_reach` is what the cell checks of the
+arm's reach at construction (`region_seeds`, no pile needed): the CLI runs it when the config loads.
 """
 
 from __future__ import annotations
@@ -48,7 +51,7 @@ from cell.config import CellConfig
 from cell.robot.motion import ArmIK, IKFailure, TcpPose, Trajectory, time_scale
 from cell.robot.force_torque import WristSensor
 from cell.robot.payload import Payload, nominal_payload
-from cell.scene.catalog import BoxSpec
+from cell.scene.catalog import BoxSpec, Catalog, box_label
 from cell.scene.pile import PileDropper, box_top, pile_boxes
 from cell.scene.compose import SceneNames, compile_model, compose, robot_geoms
 from cell.robot.suction import Suction
@@ -228,12 +231,13 @@ class Cell:
         PileDropper(m, self.data, config, list(self.box_bodies)).drop(rng)
         self.data.time = 0.0
 
-        ik_arena, ik_names = compose(config, None)
-        ik_model = compile_model(ik_arena, ik_names)
-        self.ik = ArmIK(ik_model, ik_names.tcp_site, config.motion, _avoid_pairs(ik_model, ik_names))
-        self.transfer_z = self._transfer_heights()
-        self.seeds = {region: self._region_seed(xy, self.transfer_z[region]) for region, xy in self._regions().items()}
-        self._check_reach()
+        self.ik = arm_ik(config)
+        self.seeds = region_seeds(self.ik, config, self.catalog)
+        # the settled pile's true top here (the cell's layout); `set_pile_top` follows the pile
+        # as the overhead camera measures it
+        pile_top = max(box_top(self.model, self.data, b, g) for b, g in zip(self.box_bodies, self.box_geoms))
+        self.transfer_z = {"source": transfer_height(config, "source", pile_top, self.catalog.max_edge),
+                           "station": station_height(config, self.catalog.max_edge)}
 
     # ------------------------------------------------------------------ ground truth
     def true_boxes(self) -> list[TrueBox]:
@@ -378,10 +382,7 @@ class Cell:
         return Payload(float(self.model.body_mass[body]), rot.T @ (self.data.xipos[body] - pos))
 
     def packing_bin_frame(self) -> BinFrame:
-        b = self.config.bins.packing
-        inner = np.array(b.inner_size)
-        origin = np.array([b.center_xy[0] - inner[0] / 2, b.center_xy[1] - inner[1] / 2, self.config.bins.table_height + b.floor_thickness])
-        return BinFrame(origin=origin, inner_size=inner, cell=self.config.bins.grid_cell, grid=self.config.bins.grid_size())
+        return packing_bin_frame(self.config)
 
     # ------------------------------------------------------------------ actions
     def pick(self, box: int, point: np.ndarray, yaw: float, normal: np.ndarray | None = None,
@@ -743,8 +744,9 @@ class Cell:
         reach = TcpPose(target, tool_yaw).rotation() @ grasp.offset  # TCP -> the box's bottom centre, world
         levels = sorted({float(z) for z in seen if z > target[2]}, reverse=True)
         slow_z = (levels[0] if levels else float(target[2])) + mc.slow_distance
-        rim = TcpPose(np.array([*target[:2], max(slow_z, self._rim("packing") + mc.clearance)]) - reach, tool_yaw)
-        above = TcpPose(np.array([rim.pos[0], rim.pos[1], self.transfer_z["packing"]]), tool_yaw)
+        rim = TcpPose(np.array([*target[:2], max(slow_z, rim_z(self.config, "packing") + mc.clearance)]) - reach, tool_yaw)
+        # the box's bottom `clearance` over the rim, from its measured height below the cup
+        above = TcpPose(np.array([rim.pos[0], rim.pos[1], transfer_height(self.config, "packing", 0.0, grasp.height)]), tool_yaw)
         mon = _Monitor()
         failure = self._transfer(above, "packing", monitor=mon) or self._line(above, rim, mc.max_tcp_speed, monitor=mon)
         if not failure and not mon.dropped:
@@ -978,57 +980,15 @@ class Cell:
                 return
 
     # ------------------------------------------------------------------ set-up helpers
-    def _regions(self) -> dict[str, np.ndarray]:
-        cam = self.config.cameras.station
-        return {
-            "source": np.array(self.config.bins.source.center_xy),
-            "packing": np.array(self.config.bins.packing.center_xy),
-            "station": np.array(cam.pos[:2]),
-        }
-
     def _region_of(self, pos: np.ndarray) -> str:
-        regions = self._regions()
+        regions = _regions(self.config)
         return min(regions, key=lambda r: float(np.linalg.norm(regions[r] - pos[:2])))
-
-    def _region_seed(self, xy: np.ndarray, z: float) -> np.ndarray:
-        q = self.ik.region_seed(self.home, np.array(self.config.robot.base_pos[:2]), xy, z)
-        if isinstance(q, IKFailure):
-            raise InputError(f"robot cannot reach the region at {np.round(xy, 3).tolist()}: {q.message()}")
-        return q
-
-    def _rim(self, name: str) -> float:
-        b = getattr(self.config.bins, name)
-        return self.config.bins.table_height + b.floor_thickness + b.inner_size[2]
-
-    def _transfer_heights(self) -> dict[str, float]:
-        """TCP height for moves into each region: carried box bottom `clearance` above rims and
-        pile (the settled pile's true top here, the cell's layout; `set_pile_top` follows the
-        pile as the overhead camera measures it)."""
-        d = self.data
-        corners = [box_top(self.model, d, b, g) for b, g in zip(self.box_bodies, self.box_geoms)]
-        station = self.config.cameras.station.pos[2] + self.config.motion.station_box_gap + self.catalog.max_edge
-        return {"source": self._above("source", max(corners)), "packing": self._above("packing", 0.0), "station": float(station)}
-
-    def _above(self, region: str, top: float) -> float:
-        """TCP height that keeps the largest carried box `motion.clearance` above the region's rim and `top`."""
-        return float(max(self._rim(region), top) + self.catalog.max_edge + self.config.motion.clearance)
 
     def set_pile_top(self, top: float) -> None:
         """The source pile's top (world z) as the overhead camera measured it: transfers over the
         source bin keep the largest carried box `motion.clearance` above it (boxes put back on
         the heap raise it above where it settled)."""
-        self.transfer_z["source"] = self._above("source", top)
-
-    def _check_reach(self) -> None:
-        """Every corner of the packing bin, from floor to transfer height, must be reachable."""
-        frame = self.packing_bin_frame()
-        inset = self.catalog.min_edge / 2
-        for corner in ((0, 0), (1, 0), (0, 1), (1, 1)):
-            xy = frame.origin[:2] + inset + np.array(corner) * (frame.inner_size[:2] - 2 * inset)
-            for z in (frame.origin[2] + self.catalog.min_edge, self.transfer_z["packing"]):
-                q = self.ik.solve(TcpPose(np.array([xy[0], xy[1], z]), 0.0), self.seeds["packing"], self.seeds["packing"])
-                if isinstance(q, IKFailure):
-                    raise InputError(f"packing bin placement unreachable for the robot: {q.message()}")
+        self.transfer_z["source"] = transfer_height(self.config, "source", top, self.catalog.max_edge)
 
     def _check_target(self, target: np.ndarray, yaw: float, grasp: Grasp) -> None:
         frame = self.packing_bin_frame()
@@ -1051,6 +1011,87 @@ class Cell:
             if abs(q[j] + 2 * np.pi * k) <= 2 * np.pi - UNWRAP_MARGIN:
                 out[j] = q[j] + 2 * np.pi * k
         return out
+
+
+def packing_bin_frame(config: CellConfig) -> BinFrame:
+    b = config.bins.packing
+    inner = np.array(b.inner_size)
+    origin = np.array([b.center_xy[0] - inner[0] / 2, b.center_xy[1] - inner[1] / 2, config.bins.table_height + b.floor_thickness])
+    return BinFrame(origin=origin, inner_size=inner, cell=config.bins.grid_cell, grid=config.bins.grid_size())
+
+
+def rim_z(config: CellConfig, name: str) -> float:
+    """World z of the rim of bin `name` ("source" or "packing")."""
+    b = getattr(config.bins, name)
+    return config.bins.table_height + b.floor_thickness + b.inner_size[2]
+
+
+def transfer_height(config: CellConfig, region: str, top: float, hanging: float) -> float:
+    """TCP height over bin `region` that keeps a box reaching `hanging` below the cup
+    `motion.clearance` above its rim and above `top` (world z)."""
+    return float(max(rim_z(config, region), top) + hanging + config.motion.clearance)
+
+
+def station_height(config: CellConfig, hanging: float) -> float:
+    """TCP height over the station camera that holds a box reaching `hanging` below the cup
+    `motion.station_box_gap` from it."""
+    return float(config.cameras.station.pos[2] + config.motion.station_box_gap + hanging)
+
+
+def _regions(config: CellConfig) -> dict[str, np.ndarray]:
+    return {
+        "source": np.array(config.bins.source.center_xy),
+        "packing": np.array(config.bins.packing.center_xy),
+        "station": np.array(config.cameras.station.pos[:2]),
+    }
+
+
+def arm_ik(config: CellConfig) -> ArmIK:
+    """The IK on the cell's arm-only model (arm, tool and static geometry, no boxes)."""
+    arena, names = compose(config, None)
+    model = compile_model(arena, names)
+    return ArmIK(model, names.tcp_site, config.motion, _avoid_pairs(model, names))
+
+
+def region_seeds(ik: ArmIK, config: CellConfig, catalog: Catalog) -> dict[str, np.ndarray]:
+    """The seed posture of each region (source, packing, station) at the height its transfers
+    need with no pile above the rims (the cell's layout: a pile heaped higher makes picks the
+    arm cannot reach, an outcome), and the reach every placement needs: the packing bin's
+    corners with the lowest box (`Catalog.standing_extremes`) on its floor and with the
+    tallest at its transfer height; a box not yet measured hangs up to the catalog's longest
+    edge below the cup over the source bin and the station. InputError naming the box the arm
+    cannot carry there."""
+    inner = config.bins.packing.inner_size
+    (lowest, low_box), (tallest, tall_box) = catalog.standing_extremes(inner)
+    longest = box_label(catalog, max((size for size, _ in catalog.extremes()), key=max))
+    unmeasured = f"{longest}, which may hang {1000 * catalog.max_edge:g} mm below the cup until the station measures it,"
+    needs = {"source": (transfer_height(config, "source", 0.0, catalog.max_edge), f"lift {unmeasured} out of the source bin"),
+             "packing": (transfer_height(config, "packing", 0.0, tallest),
+                         f"carry {tall_box}, standing {1000 * tallest:g} mm tall in the cup, over the packing bin"),
+             "station": (station_height(config, catalog.max_edge), f"hold {unmeasured} over the station camera")}
+    home, base = np.array(config.robot.home_qpos, dtype=float), np.array(config.robot.base_pos[:2], dtype=float)
+    seeds = {}
+    for region, xy in _regions(config).items():
+        z, what = needs[region]
+        q = ik.region_seed(home, base, xy, z)
+        if isinstance(q, IKFailure):
+            raise InputError(f"catalog {catalog.name}: the arm cannot {what}: {q.message()}")
+        seeds[region] = q
+    frame, inset = packing_bin_frame(config), catalog.min_edge / 2
+    for z, what in ((frame.origin[2] + lowest, f"{low_box} on the floor"), (needs["packing"][0], f"{tall_box} over it")):
+        for corner in ((0, 0), (1, 0), (0, 1), (1, 1)):
+            xy = frame.origin[:2] + inset + np.array(corner) * (frame.inner_size[:2] - 2 * inset)
+            q = ik.solve(TcpPose(np.array([xy[0], xy[1], z]), 0.0), seeds["packing"], seeds["packing"])
+            if isinstance(q, IKFailure):
+                raise InputError(f"catalog {catalog.name}: packing bin placement unreachable for the robot, "
+                                 f"{what} at a corner: {q.message()}")
+    return seeds
+
+
+def check_reach(config: CellConfig) -> None:
+    """What `Cell` checks of the arm's reach at construction (`region_seeds`), without building
+    a pile: InputError naming the box."""
+    region_seeds(arm_ik(config), config, config.pile.load_catalog())
 
 
 def instability(warnings: dict[str, int]) -> str:

@@ -7,7 +7,7 @@ import pytest
 
 from cell.config import CellConfig
 from cell.ideal import run_cycles
-from cell.sim import Cell
+from cell.sim import Cell, rim_z
 from policy.errors import InputError
 
 
@@ -146,9 +146,9 @@ def _descent_start_errors(cfg: CellConfig) -> list[float]:
     line = cell._line
 
     def watched(start, end, speed, monitor=None, stop=None, watch=None):
-        rim_z = cell._rim("packing")
-        if cell.held is not None and start.pos[1] < 0 and start.pos[2] > rim_z:
-            if end.pos[2] > rim_z:  # the move down to over the rim
+        rim = rim_z(cfg, "packing")
+        if cell.held is not None and start.pos[1] < 0 and start.pos[2] > rim:
+            if end.pos[2] > rim:  # the move down to over the rim
                 sent[:] = [end.pos]
             elif sent:  # the first move into the bin
                 errors.append(float(np.linalg.norm(cell.tcp_pose()[0] - sent.pop())))
@@ -201,7 +201,7 @@ def test_the_source_transfer_height_follows_the_pile_as_the_overhead_camera_meas
     margin = cell.catalog.max_edge + cell.config.motion.clearance
     true_top = max(b.pos[2] + _top_z(b) for b in cell.true_boxes() if b.location == "source")
     cell.set_pile_top(0.0)  # far below the pile: the rim keeps it up
-    assert cell.transfer_z["source"] == pytest.approx(cell._rim("source") + margin)
+    assert cell.transfer_z["source"] == pytest.approx(rim_z(cell.config, "source") + margin)
     box, picked, why = ep.pick([])
     assert box is not None, why
     assert abs(cell.transfer_z["source"] - (true_top + margin)) < 0.01, (cell.transfer_z["source"], true_top + margin)

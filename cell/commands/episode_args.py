@@ -121,6 +121,9 @@ def load_cell_config(args: argparse.Namespace) -> CellConfig:
     calibration = getattr(args, "calibration", None)
     if calibration is not None:  # read and checked here (ClearanceConfig): a bad file is one line, exit 2
         config = dataclasses.replace(config, clearance=dataclasses.replace(config.clearance, calibration=calibration))
+    from cell.sim import check_reach  # MuJoCo: only once the flags are checked
+
+    check_reach(config)  # a box the arm can never carry where the cell needs it: one line, exit 2
     return config
 
 

@@ -93,6 +93,14 @@ class Catalog:
         lo, hi = self.edge_range
         return [((hi, hi, hi), None), ((lo, lo, lo), None)]
 
+    def standing_extremes(self, bin_inner: Sequence[float]) -> tuple[tuple[float, str], tuple[float, str]]:
+        """(height, label) of the lowest and the tallest any box stands in the packing bin, on
+        any face whose edges fit its floor and no taller than it is deep: how far a box can
+        hang below the cup when the arm carries it there (`check_catalog` has made sure every
+        box stands on some face)."""
+        heights = [(h, box_label(self, size)) for size, _ in self.extremes() for h in standing_heights(size, bin_inner)]
+        return min(heights), max(heights)
+
     def draw_size(self, rng: np.random.Generator) -> tuple[tuple[float, float, float], float | None]:
         if not self.skus:
             return (_retail_edge(rng, self.edge_range), _retail_edge(rng, self.edge_range),
@@ -124,6 +132,18 @@ class Catalog:
             return self.mean_volume * density
         masses = [s.mass if s.mass is not None else float(np.prod(s.size)) * density for s in self.skus]
         return float(np.dot(_probabilities(self.skus), masses))
+
+
+def standing_heights(size: Sequence[float], bin_inner: Sequence[float]) -> list[float]:
+    """The heights a box of `size` stands at in a bin of `bin_inner` (length, width, depth):
+    each edge no longer than the bin is deep whose other two edges fit its floor either way round."""
+    length, width, depth = bin_inner
+    out = []
+    for k, h in enumerate(size):
+        a, b = (e for i, e in enumerate(size) if i != k)
+        if h <= depth + 1e-9 and ((a <= length + 1e-9 and b <= width + 1e-9) or (a <= width + 1e-9 and b <= length + 1e-9)):
+            out.append(float(h))
+    return out
 
 
 def _retail_steps(edge_range: tuple[float, float]) -> tuple[int, int]:
@@ -225,12 +245,11 @@ def check_catalog(catalog: Catalog, bin_inner: Sequence[float], cup_diameter: fl
     """InputError for the first box the cell could never pack: one that fits the packing bin
     in no orientation (upright boxes on either face), has no face the cup can seal on, or is
     heavier than the arm's payload or the cup's hold."""
-    inner = sorted(bin_inner)
     face_min = cup_diameter + 2 * SEAL_MARGIN_M
     for size, mass in catalog.extremes():
-        label = _label(catalog, size)
+        label = box_label(catalog, size)
         edges = sorted(size)
-        if any(e > b + 1e-9 for e, b in zip(edges, inner)):
+        if not standing_heights(size, bin_inner):
             raise InputError(f"catalog {catalog.name}: {label} fits the packing bin {tuple(bin_inner)} m in no orientation")
         if edges[1] < face_min:  # the largest face's shorter edge
             raise InputError(f"catalog {catalog.name}: {label} has no face the {1000 * cup_diameter:g} mm cup can seal on "
@@ -244,7 +263,7 @@ def check_catalog(catalog: Catalog, bin_inner: Sequence[float], cup_diameter: fl
                              f"({max_pull_n:.0f} N)")
 
 
-def _label(catalog: Catalog, size: tuple[float, float, float]) -> str:
+def box_label(catalog: Catalog, size: tuple[float, float, float]) -> str:
     dims = " x ".join(f"{1000 * e:g}" for e in size)
     named = [s.name for s in catalog.skus if s.size == size]
     return f"box {named[0]!r} ({dims} mm)" if named else f"a {dims} mm box"
