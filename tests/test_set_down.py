@@ -13,7 +13,7 @@ import pytest
 from cell.config import CellConfig, PileConfig
 from cell.episode_config import EpisodeConfig
 from cell.failures import judge_placement
-from cell.sim import Cell
+from cell.sim import Cell, transfer_height
 
 
 def _cell(**motion) -> Cell:
@@ -74,7 +74,7 @@ def test_a_box_planned_where_another_stands_is_moved_once_then_kept_in_the_hand(
     assert np.linalg.norm(outcome.set_down["shift_mm"]) == pytest.approx(1000 * CellConfig().motion.set_down_shift, rel=1e-3)
     assert cell.held == box and outcome.retreated
     # brought straight back up over the bin, still held: the episode can plan it elsewhere
-    assert cell.tcp_pose()[0][2] == pytest.approx(cell.transfer_z["packing"], abs=0.005)
+    assert cell.tcp_pose()[0][2] == pytest.approx(transfer_height(cell.config, "packing", 0.0, grasp.height), abs=0.005)
     elsewhere = _floor(cell, dx=0.12)
     assert cell.place(elsewhere, 0.0, grasp).ok
     cell.settle(1.0)
