@@ -94,6 +94,15 @@ def choose_gl_backend(environ: MutableMapping[str, str] = os.environ, platform: 
     return backend
 
 
+def one_blas_thread(environ: MutableMapping[str, str] = os.environ) -> None:
+    """OpenBLAS (numpy's) at one thread unless OPENBLAS_NUM_THREADS says otherwise, set before
+    anything imports numpy (the pool is sized then). The cell's products are small, one frame's
+    points by a 3 x 3 rotation: the pool's threads cost more waking than they share (110 ms for
+    2 ms on a loaded two-core machine), and pinned to one core (`bench episode`) took turns on it
+    (docs/profile.md, where episode records came out the same bits either way)."""
+    environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+
 def renders(args: argparse.Namespace) -> bool:
     """Whether the command parsed into `args` renders in this process (a sweep on a Ray
     cluster renders on its nodes)."""
@@ -150,6 +159,7 @@ def print_json(obj: Any) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     choose_gl_backend()  # before the commands' modules import mujoco
+    one_blas_thread()  # ... and numpy
     try:
         parser = build_parser()
     except RuntimeError as exc:  # mujoco's import refuses a MUJOCO_GL it does not know

@@ -8,6 +8,7 @@ z (not along the ray). `Pose` maps camera coordinates to world: p_w = R @ p_c + 
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -63,6 +64,15 @@ class DepthFrame:
     pose: Pose
     rgb: np.ndarray | None = None
     name: str = ""
+
+    @functools.cached_property
+    def world_points(self) -> np.ndarray:
+        """(N, 3) world points of the valid pixels, row by row, read-only: made once per frame, as
+        a pick's look is read three times (the pile's top, the tool's path, the check after the lift)."""
+        pts = depth_to_points(self.depth, self.intrinsics, self.pose).reshape(-1, 3)
+        pts = pts[np.isfinite(pts).all(axis=1)]
+        pts.flags.writeable = False
+        return pts
 
 
 def valid_depth(depth: np.ndarray) -> np.ndarray:

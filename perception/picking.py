@@ -32,13 +32,14 @@ face also when the camera's pose is a few millimetres off.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field, replace
 from typing import Callable, Sequence
 
 import cv2
 import numpy as np
 
-from perception.camera import DepthFrame, depth_to_points, valid_depth
+from perception.camera import DepthFrame, valid_depth
 from perception.fitting import min_area_rect, robust_sigma, slope_normal
 from perception.heightmap import BinGrid
 from perception.measure import wrap_half_turn
@@ -108,6 +109,13 @@ class TopFace:
     spread_m: float  # robust sigma of the face points about the plane (depth noise)
     rejected: str = ""  # why it cannot be picked ("" = pickable)
     points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)), repr=False, compare=False)  # (N, 3) on the plane
+
+    @functools.cached_property
+    def xy_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lowest, highest) x and y of its points: found once, as a pick rasters each face up to
+        four times (`_raster_around`)."""
+        xy = self.points[:, :2]
+        return xy.min(axis=0), xy.max(axis=0)
 
     def plane_z(self, xy: np.ndarray) -> np.ndarray:
         """Height of the face plane above points (..., 2) of the bin floor."""
@@ -288,8 +296,9 @@ def _distance(mask: np.ndarray, cell: float) -> np.ndarray:
 
 def _raster_around(face: TopFace, pad: float, cell: float) -> tuple[np.ndarray, tuple[int, int]]:
     """(origin, shape) of a raster of `cell` m covering the face's points and `pad` around them."""
-    lo = face.points[:, :2].min(axis=0) - pad
-    return lo, tuple(int(v) for v in np.ceil((face.points[:, :2].max(axis=0) + pad - lo) / cell))
+    low, high = face.xy_bounds
+    lo = low - pad
+    return lo, tuple(int(v) for v in np.ceil((high + pad - lo) / cell))
 
 
 def _off_walls(xy: np.ndarray, grid: BinGrid, margin: float) -> np.ndarray:
@@ -305,14 +314,15 @@ class PointsByX:
     def __init__(self, points: np.ndarray):
         self.points = points
         self.order = np.argsort(points[:, 0], kind="stable")
-        self.x = points[self.order, 0]
+        self.x, self.y = points[self.order, 0], points[self.order, 1]
 
     def within(self, lo: np.ndarray, size: np.ndarray) -> np.ndarray:
-        """The points over [lo, lo + size), in their given order."""
+        """The points over [lo, lo + size), in their given order: bisection finds those with
+        lo[0] <= x < hi[0], and their y (kept in x's order) picks among them before gathering."""
         hi = lo + size
         first, end = np.searchsorted(self.x, [lo[0], hi[0]], side="left")
-        near = self.points[np.sort(self.order[first:end])]
-        return near[np.all((near[:, :2] >= lo) & (near[:, :2] < hi), axis=1)]
+        y = self.y[first:end]
+        return self.points[np.sort(self.order[first:end][(y >= lo[1]) & (y < hi[1])])]
 
 
 def _higher_points(face: TopFace, seen: PointsByX, lo: np.ndarray, size: np.ndarray, cfg: PickConfig) -> np.ndarray:
@@ -506,9 +516,8 @@ def _target(face: TopFace, point: np.ndarray, grid: BinGrid, touching: np.ndarra
 
 
 def bin_points(frame: DepthFrame, grid: BinGrid) -> tuple[np.ndarray, np.ndarray]:
-    """(world, bin frame) the frame's seen points, (N, 3) each."""
-    pts = depth_to_points(frame.depth, frame.intrinsics, frame.pose).reshape(-1, 3)
-    pts = pts[np.isfinite(pts).all(axis=1)]
+    """(world, bin frame) the frame's seen points, (N, 3) each; the world ones read-only."""
+    pts = frame.world_points
     return pts, (pts - grid.pose.t) @ grid.pose.R
 
 

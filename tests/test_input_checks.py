@@ -561,6 +561,22 @@ def test_the_cli_picks_egl_where_no_backend_is_set_and_there_is_no_display():
     assert choose_gl_backend({}, "darwin") is None
 
 
+def test_the_cli_sizes_numpys_blas_pool_before_numpy_is_imported():
+    import subprocess
+
+    from cell.cli import one_blas_thread
+
+    env: dict[str, str] = {}
+    one_blas_thread(env)
+    assert env == {"OPENBLAS_NUM_THREADS": "1"}
+    env = {"OPENBLAS_NUM_THREADS": "4"}
+    one_blas_thread(env)
+    assert env == {"OPENBLAS_NUM_THREADS": "4"}
+    # OpenBLAS reads the variable once, when numpy loads: the CLI's module must not import it
+    probe = "import sys, cell.cli; print('numpy' in sys.modules)"
+    assert subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout.strip() == "False"
+
+
 def _headless_env(**extra: str) -> dict[str, str]:
     env = {k: v for k, v in os.environ.items()
            if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM", "DISPLAY", "WAYLAND_DISPLAY")}
