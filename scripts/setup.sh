@@ -12,5 +12,5 @@ cd "$(dirname "$0")/.."
 .venv/bin/gopt-cell bench episode --max-items 1 > /dev/null \
     || echo "setup.sh: the episode's kernels compile in the first episode instead (rendering failed above)" >&2
 .venv/bin/gopt-cell eval --policy bestfit --instances 2 > /dev/null
-.venv/bin/gopt-cell eval --deliberate 2,2,2 --instances 1 > /dev/null
+.venv/bin/gopt-cell eval --policy gopt --deliberate 2,2,2 --instances 1 > /dev/null
 .venv/bin/gopt-cell bench env --num-envs 2 --seconds 0.1 > /dev/null
