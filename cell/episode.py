@@ -30,7 +30,7 @@ from tqdm import tqdm
 from cell.cameras import CameraRenderer
 from cell.config import CellConfig
 from cell.episode_config import ADAPTIVE, EpisodeConfig, describe_buffer, inflated, to_cells
-from cell.failures import OUTCOME_KINDS, axis_yaw_error, judge_placement
+from cell.failures import OUTCOME_KINDS, axis_yaw_error, judge_neighbours, judge_placement
 from cell.ground_truth import fits_on_truth, true_heightmap, true_utilization
 from cell.records import EpisodeRecord, Failure, Stat, provenance
 from cell.robot.payload import measured_payload
@@ -586,7 +586,7 @@ class Episode:
         failures += judge_placement(item, final, before, neighbours, self.frame, self.cfg, (target, plan.yaw),
                                     self.cell_config.judge)
         # an earlier box moved or tilted past the limits by this placement: a collapse (RoboBPP)
-        self.collapsed += any(f.kind in ("displaced", "toppled") and f.detail.startswith("box ") for f in failures)
+        self.collapsed += bool(judge_neighbours(item, before, neighbours, self.cfg))
         self.failures += failures
         true_dims = (max(truth_in_hand.footprint), min(truth_in_hand.footprint), truth_in_hand.height)
         self.items.append({

@@ -56,6 +56,14 @@ def judge_placement(
     past = max(float(-local.min()), float((local - frame.inner_size).max()))
     if placed.location != "packing" or past > margin:
         out.append(Failure(item, "outside", f"{placed.location}, a corner {1000 * past:.1f} mm past the walls or rim"))
+    return out + judge_neighbours(item, before, neighbours, cfg)
+
+
+def judge_neighbours(item: int, before: dict[int, np.ndarray], neighbours: dict[int, TrueBox],
+                     cfg: EpisodeConfig) -> list[Failure]:
+    """Failures of the earlier boxes by one placement (moved or knocked over): any of them is
+    a collapse in RoboBPP's sense."""
+    out = []
     for j, p0 in before.items():
         now = neighbours[j]
         moved = float(np.linalg.norm(now.pos - p0))

@@ -8,7 +8,7 @@ import pytest
 import dataclasses
 
 from cell.episode_config import EpisodeConfig
-from cell.failures import judge_placement
+from cell.failures import judge_neighbours, judge_placement
 from cell.ground_truth import fully_inside, true_heightmap, true_utilization
 from cell.sim import BinFrame, TrueBox
 
@@ -102,6 +102,10 @@ def test_neighbours_that_moved_or_fell_are_judged_too():
     assert [(f.kind, f.detail) for f in failures] == [("displaced", "box 7 moved 12.0 mm")]
     fallen = dataclasses.replace(n1, tilt_deg=80.0)
     assert _kinds(_box((0, 0), (0.1, 0.1, 0.1)), before, {7: n0, 8: fallen}) == ["toppled"]
+    # a collapse is what the placement did to the others, never the placed box's own topple
+    assert [f.kind for f in judge_neighbours(4, before, {7: n0, 8: fallen}, CFG)] == ["toppled"]
+    assert judge_neighbours(4, before, {7: n0, 8: n1}, CFG) == []
+    assert _kinds(_box((10, 10), (0.1, 0.08, 0.06), tilt_deg=15.0, z=0.012), before, {7: n0, 8: n1}) == ["toppled"]
 
 
 def test_a_box_far_from_where_it_was_aimed_or_turned_is_misplaced():
