@@ -31,7 +31,7 @@ from cell.cameras import CameraRenderer
 from cell.config import CellConfig
 from cell.episode_config import ADAPTIVE, EpisodeConfig, describe_buffer, inflated, to_cells
 from cell.failures import OUTCOME_KINDS, axis_yaw_error, judge_neighbours, judge_placement
-from cell.ground_truth import fits_on_truth, true_heightmap, true_utilization
+from cell.ground_truth import SLIVER_M, fits_on_truth, true_heightmap, true_utilization
 from cell.records import EpisodeRecord, Failure, Stat, provenance
 from cell.robot.payload import measured_payload
 from cell.sim import Cell, Grasp, instability
@@ -87,11 +87,12 @@ def _mm(x: float) -> float:
     return round(1000.0 * float(x), 3)
 
 
-def heightmap_errors(error: np.ndarray) -> dict[str, float]:
+def heightmap_errors(error: np.ndarray, below_deep: np.ndarray) -> dict[str, float]:
     """A measured map against the truth (`error`: measured - true, m per cell), in mm: the
     absolute error's mean and max, and over- and under-reads apart (cells read too high lose
-    space; cells read too low put boxes into what is there)."""
-    over, under = np.maximum(error, 0.0), np.maximum(-error, 0.0)
+    space; cells read too low put boxes into what is there: `below_deep`, measured - the truth
+    of boxes reaching more than `ground_truth.SLIVER_M` into a cell)."""
+    over, under = np.maximum(error, 0.0), np.maximum(-below_deep, 0.0)
     return {"mean": _mm(np.abs(error).mean()), "max": _mm(np.abs(error).max()), "over_mean": _mm(over.mean()),
             "over_p95": _mm(np.percentile(over, 95)), "over_max": _mm(over.max()), "under_max": _mm(under.max())}
 
@@ -535,8 +536,9 @@ class Episode:
             return f"no_heightmap: {hm.reason}"
         truth = true_heightmap(self.cell.true_boxes(), self.frame)
         hm_err = hm.heightmap * self.frame.cell - truth  # signed: over-reads cost space, under-reads boxes
+        below_deep = hm.heightmap * self.frame.cell - true_heightmap(self.cell.true_boxes(), self.frame, SLIVER_M)
         if memory_record is not None:  # judging: how far the map reads below the truth (beyond its rounding)
-            memory_record["under_max_mm"] = _mm(max(0.0, -float(hm_err.min()) - hm.round_margin_m))
+            memory_record["under_max_mm"] = _mm(max(0.0, -float(below_deep.min()) - hm.round_margin_m))
         planned_on = close_gaps(hm.heightmap, self.heightmap_config.close_gaps_cells, self.bin_size[2])
         sigmas = self.sigmas(m, hm.noisy)
         obs, plan, size, vetoed = self.choose(planned_on, hm, m, sigmas, packing[0].depth)
@@ -607,7 +609,7 @@ class Episode:
             "yaw_error_deg": axis_yaw_error(plan.yaw, final, self.cell_config.judge.misplaced_mm),
             "set_down": outcome.set_down,  # where the wrist felt the support against the plan; a retry's shift
             "replanned": taken,  # plans whose slot the set-down found occupied or the arm could not reach, before this one
-            "heightmap_error_mm": heightmap_errors(hm_err),
+            "heightmap_error_mm": heightmap_errors(hm_err, below_deep),
             "max_contact_n": round(outcome.max_contact_force, 3),
             # what the controller was told hangs on the cup against the truth (cell.robot.payload)
             "payload": {"told_kg": round(told.mass, 4), "true_kg": round(true_payload.mass, 4),

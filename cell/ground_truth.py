@@ -4,7 +4,8 @@ measured or planned quantity of an episode is judged against.
 - `true_heightmap`: per grid cell, the highest true box surface over any part of the
   cell's square (perception's rule), in metres above the bin floor. Exact: each box's
   footprint is the convex hull of its 8 corners projected on the floor, tested against
-  each cell square with the separating-axis theorem (touching edges do not count).
+  each cell square with the separating-axis theorem (touching edges do not count; with
+  `touch=SLIVER_M`, the truth under-reads are judged against, nor do 2 mm slivers).
 - `fully_inside`: every corner of the box within the bin's inner walls, floor and rim.
 - `true_utilization`: volume of the boxes fully inside / the bin's inner volume.
 """
@@ -19,6 +20,10 @@ from cell.sim import BinFrame, TrueBox
 from policy.observation import build_observation
 
 TOUCH_M = 1e-4  # overlaps thinner than this (an edge on a cell boundary) do not count
+# judging under-reads: a box edge reaching less than this into a cell's square is a sliver
+# the cameras see the floor beside (with TOUCH_M, 23 % of items read an under-read of a whole
+# box height from such cells), not a surface a box would be put into
+SLIVER_M = 2e-3
 INSIDE_TOL_M = 1e-3  # corners may touch a wall within this
 
 
@@ -30,8 +35,9 @@ def box_corners(box: TrueBox) -> np.ndarray:
     return box.pos + (signs * box.size / 2) @ rot.reshape(3, 3).T
 
 
-def _cells_under(hull: np.ndarray, cell: float, shape: tuple[int, int]) -> tuple[slice, slice, np.ndarray]:
-    """Cells (within a bounding window) whose squares overlap the convex polygon `hull` (k, 2)."""
+def _cells_under(hull: np.ndarray, cell: float, shape: tuple[int, int], touch: float = TOUCH_M) -> tuple[slice, slice, np.ndarray]:
+    """Cells (within a bounding window) whose squares overlap the convex polygon `hull` (k, 2)
+    by more than `touch` along every separating axis."""
     lo = np.clip(np.floor(hull.min(axis=0) / cell).astype(int), 0, shape)
     hi = np.clip(np.ceil(hull.max(axis=0) / cell).astype(int), 0, shape)
     win = (slice(lo[0], hi[0]), slice(lo[1], hi[1]))
@@ -47,12 +53,13 @@ def _cells_under(hull: np.ndarray, cell: float, shape: tuple[int, int]) -> tuple
         proj = hull @ a
         c = centres @ a
         half = 0.5 * cell * (abs(a[0]) + abs(a[1]))
-        overlap &= (c + half > proj.min() + TOUCH_M) & (c - half < proj.max() - TOUCH_M)
+        overlap &= (c + half > proj.min() + touch) & (c - half < proj.max() - touch)
     return win[0], win[1], overlap
 
 
-def true_heightmap(boxes: list[TrueBox], frame: BinFrame) -> np.ndarray:
-    """(L, W) metres: the highest true surface over each cell of the packing-bin grid."""
+def true_heightmap(boxes: list[TrueBox], frame: BinFrame, touch: float = TOUCH_M) -> np.ndarray:
+    """(L, W) metres: the highest true surface over each cell of the packing-bin grid (of the
+    boxes reaching more than `touch` into the cell's square)."""
     L, W, _ = frame.grid
     heights = np.zeros((L, W))
     for box in boxes:
@@ -60,7 +67,7 @@ def true_heightmap(boxes: list[TrueBox], frame: BinFrame) -> np.ndarray:
             continue
         corners = box_corners(box) - frame.origin
         hull = cv2.convexHull(corners[:, :2].astype(np.float32)).reshape(-1, 2).astype(float)
-        sx, sy, under = _cells_under(hull, frame.cell, (L, W))
+        sx, sy, under = _cells_under(hull, frame.cell, (L, W), touch)
         window = heights[sx, sy]
         window[under] = np.maximum(window[under], corners[:, 2].max())
     return heights

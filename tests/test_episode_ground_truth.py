@@ -9,7 +9,7 @@ import dataclasses
 
 from cell.episode_config import EpisodeConfig
 from cell.failures import judge_neighbours, judge_placement
-from cell.ground_truth import fully_inside, true_heightmap, true_utilization
+from cell.ground_truth import SLIVER_M, fully_inside, true_heightmap, true_utilization
 from cell.sim import BinFrame, TrueBox
 
 FRAME = BinFrame(origin=np.array([1.0, 2.0, 0.5]), inner_size=np.array([0.56, 0.365, 0.21]), cell=0.007, grid=(80, 52, 30))
@@ -40,6 +40,9 @@ def test_a_box_poking_into_a_cell_raises_that_whole_cell_and_stacks_take_the_max
     hm = true_heightmap([low, high], FRAME)
     assert hm[10, 0] == pytest.approx(0.04) and hm[11, 0] == 0.0
     assert hm[5:8, 0:3] == pytest.approx(0.07) and hm[8, 0] == pytest.approx(0.04)
+    # judging under-reads: a 0.5 mm sliver is no surface, 3 mm into a cell is
+    deep = true_heightmap([low, high, _box((0, 10), (0.073, 0.035, 0.04))], FRAME, touch=SLIVER_M)
+    assert deep[10, 0] == 0.0 and deep[9, 0] == pytest.approx(0.04) and deep[10, 10] == pytest.approx(0.04)
 
 
 def test_rotated_box_covers_the_cells_its_diamond_touches():
