@@ -196,7 +196,9 @@ def check_memory(memory: Sequence[RememberedBox], heights: np.ndarray, seen: np.
         b = memory[k]
         if not b.lost:
             _, owner = memory_surface(memory, grid, grow, lift)
-            own = footprint(b, grid, -grow) & (owner == k) & seen  # its top, where the frame sees it
+            # its top, where the frame sees it, a cell in from its edges (an edge cell shows a sliver of
+            # what lies beside: 1 of the 3 cells left of a box covered by the next ones read the floor)
+            own = footprint(b, grid, -grow - grid.cell) & (owner == k) & seen
             if own.sum() < cfg.memory_min_cells:
                 continue
             z = heights[own]

@@ -150,3 +150,28 @@ def test_box_tops_fitted_as_rectangles_and_the_memory_surface():
     assert (owner == 0).sum() == 10 * 6 and surface[:, :2].max() == 0
     seen = memory_surface([replace(b, seen=True)], grid, 0.0, 0.003)[0]
     assert seen.max() == pytest.approx(0.07)
+
+
+def test_a_box_covered_by_later_ones_is_not_lost_for_the_floor_an_edge_cell_shows():
+    """Hand-worked, from paper seed 4: a 124 x 103 mm box whose top the next boxes cover but
+    for a strip two cells wide along its edge; the strip's outer cells see the floor beside it
+    (a sliver: the box stands 1 mm inside them). Those edge cells are no evidence that it
+    moved: only cells a cell in from its edges check it. Seen as floor inside, it is lost."""
+    from perception.bin_map import check_memory
+    from perception.heightmap import BinGrid
+    from perception.camera import Pose
+
+    grid = BinGrid(Pose(np.eye(3), np.zeros(3)))
+    c = grid.cell
+    x0, y0 = 10 * c - 0.001, 10 * c  # its edge 1 mm into cell 9
+    below = RememberedBox(0, (0.124, 0.103, 0.12), (x0 + 0.062, y0 + 0.0515), 0.0, 0.0)
+    cover = RememberedBox(1, (0.124 - 2 * c, 0.103, 0.05), (x0 + 2 * c + (0.124 - 2 * c) / 2, y0 + 0.0515), 0.0, 0.12)
+    heights, seen = np.zeros(grid.shape[:2]), np.ones(grid.shape[:2], bool)
+    heights[11:28, 10:25] = 0.17  # the cover's top
+    heights[10, 10:25] = 0.12  # the strip of the box below, a cell in from its edge
+    heights[9, 10:25] = 0.0  # its edge cells: the floor beside it
+    checked, corrections = check_memory([below, cover], heights, seen, grid, CFG)
+    assert not any(m.lost for m in checked) and not [k for k in corrections if k.how == "lost"]
+    heights[10, 10:25] = 0.0  # the strip inside reads the floor too: it is not there
+    checked, corrections = check_memory([below, cover], heights, seen, grid, CFG)
+    assert checked[0].lost and [k.how for k in corrections] == ["lost"]
