@@ -46,15 +46,16 @@ from perception.bin_map import RememberedBox, build_map
 from perception.heightmap import BinGrid, build_heightmap, close_gaps
 from perception.measure import BoxMeasurement, measure_box
 from perception.noise import SensorNoise, noise_profile
-from perception.picking import TopFace, choose_pick, pile_top
+from perception.picking import PickTarget, Tier, TopFace, choose_pick, pile_top
 from perception.tool_path import SeenSurface, tube_meets
 from perception.station_check import StationCorrection, lip_centre
 from perception.temporal import expose
 from policy.observation import Observation, Placement, build_observation, decode_action
 from policy.registry import make_deliberate, make_policy
 
-# faces tried for one item before the pile counts as unpickable: a tote of 30-40 boxes shows
-# more (8 ended seed 4 of the 2026-12-23 run after eight stuck lifts on eight boxes in a row)
+# attempts for one item (a face tried, an approach refused, a box put back unmeasured) before the
+# pile counts as unpickable: a tote of 30-40 boxes shows more faces (8 ended seed 4 of the
+# 2026-12-23 run after eight stuck lifts on eight boxes in a row)
 PICK_ATTEMPTS = 16
 # pick failures that leave the whole face for later: stuck in the pile, out of the arm's
 # reach, a descent that met something above the face (another point on it meets it too), or
@@ -165,8 +166,10 @@ class Episode:
         self.failures: list[Failure] = []
         self.recorder: EpisodeRecorder | None = None
         self.pick_load: dict[str, float] = {}  # peak cup load lifting the item in hand out of the pile
+        self.pick_tier = ""  # the tier of the face the item in hand was picked by (perception.picking.Tier)
         self.lost: set[int] = set()  # boxes found in neither bin (judged after every item)
-        self.later: list[tuple[np.ndarray, float]] = []  # faces left for later (Episode.pick): (point, radius)
+        # faces left for later (Episode.pick), kept across items: (point, radius, TUBE_BLOCKED or LATER)
+        self.later: list[tuple[np.ndarray, float, Tier]] = []
         self.attempts: list[dict[str, str]] = []  # the item's failed pick attempts before the box in hand
         self.plans_rejected = 0  # the policy's choices the cell's support check vetoed, all items
         # execution metrics (RoboBPP's Execution level): placements that moved an earlier box,
@@ -223,118 +226,125 @@ class Episode:
         """A frame from each packing-bin camera (`cameras.packing_views`), fused by the heightmap."""
         return [self.look(name) for name in self.cell_config.cameras.packing_views]
 
+    def remembered(self, failed: list[tuple[np.ndarray, float]]) -> Callable[[np.ndarray], Tier | None]:
+        """Where the cell has left faces, as `choose_pick` orders them: the latest tier of the
+        faces left for later (`self.later`) and those failed in this item (`failed`: (point,
+        radius)) that cover a world point; None for none."""
+        disks = self.later + [(p, r, Tier.FAILED) for p, r in failed]
+        return lambda point: max((t for p, r, t in disks if np.linalg.norm(point[:2] - p[:2]) <= r), default=None)
+
     def pick_and_measure(self) -> tuple[int | None, BoxMeasurement | None, str]:
         """Pick a box and measure it at the station: (held box, its measurement, "") or
-        (None, None, why the episode ends). A box hanging too askew on the cup to be measured
-        is put back where it was and another face is tried, as a re-grasp."""
-        # (point, radius) where a pick failed: a face that did not seal is tried elsewhere on
-        # it, a box stuck in the pile, out of the wrist's reach or put back is left out as a whole
-        failed: list[tuple[np.ndarray, float]] = []
-        self.attempts = []
-        for _ in range(PICK_ATTEMPTS):
-            box, picked, why = self.pick(failed)
-            if box is None:
-                return None, None, why
-            m = self.measure()
-            if self.cell.held is None:  # the cup let go on the way to the station: a failure, as any drop
-                self.failures.append(Failure(len(self.items), "dropped", f"carried to the station: {self.cell.last_drop}"))
-                return None, None, "failure"
-            if m.ok:
-                self.cell.tell_payload(measured_payload(self.cell.catalog, self.cell_config.pile.density,
-                                                        (m.length, m.width, m.height), m.offset))
-            if m.ok and to_cells(m.height, self.frame.cell) <= self.bin_size[2]:
-                return box, m, ""
-            # unmeasurable, or standing taller than the packing bin is deep (a long box on
-            # its end): back where it was, and another face (another box) first
-            why = f"unmeasurable: {m.reason}" if not m.ok else (
-                f"too_tall: the box stands {1000 * m.height:.0f} mm tall, the packing bin is "
-                f"{1000 * self.frame.inner_size[2]:.0f} mm deep")
-            self.attempts.append({"kind": "unmeasurable" if not m.ok else "too_tall", "detail": why[:MAX_DETAIL]})
-            failure = self.cell.put_back(picked.point, picked.tool_yaw)
-            self.carried(self.cell.put_back_force)
-            if failure:
-                kind, detail = failure
-                self.failures.append(Failure(len(self.items), OUTCOME_KINDS[kind], f"put back: {detail}"))
-                return None, None, "failure"
-            self.cell.park()
-            failed.append(picked.face)
-        return None, None, why
-
-    def pick(self, failed: list[tuple[np.ndarray, float]]) -> tuple[int | None, Picked | None, str]:
-        """Pick the box perception chooses, avoiding `failed` (extended here with the faces that
-        failed); (held box, where, "") or (None, None, why the episode ends).
-
-        A face where a pick got stuck in the pile or out of the arm's reach is left for later
-        (`self.later`, kept across items): the next items avoid it while anything else is
-        pickable, and try it again only then (the pile has changed around it since)."""
-
-        def near(faces: list[tuple[np.ndarray, float]]) -> Callable[[np.ndarray], bool]:
-            def avoided(point: np.ndarray) -> bool:  # where a pick failed, or a face left for later
-                return any(np.linalg.norm(point[:2] - p[:2]) <= r for p, r in faces)
-            return avoided
-
-        def reachable(point: np.ndarray) -> bool:
-            return self.cell.can_reach(point, 0.0)
-
-        why, retried = "", False
+        (None, None, why the episode ends). The pick side's one retry policy: each attempt
+        looks at the pile and tries the first of perception's candidate faces (`choose_pick`,
+        in `Tier` order), a face that fails moves down that order (`pick`), and the item has
+        `PICK_ATTEMPTS` attempts. A box hanging too askew on the cup to be measured, or
+        standing taller than the packing bin is deep, is put back where it was and another
+        face tried, as a re-grasp."""
+        failed: list[tuple[np.ndarray, float]] = []  # (point, radius) where a pick failed in this item
+        self.attempts, went_over, why, box = [], False, "", None
         for _ in range(PICK_ATTEMPTS):
             frame = self.look("source")
-            result = choose_pick(frame, self.source_grid, self.pick_config, reachable, avoid=near(failed + self.later),
-                                 catalog=self.pick_catalog)
             top = pile_top(frame, self.source_grid, self.cell_config.bins.source.wall_thickness + self.cell.catalog.max_edge / 2)
-            if top is not None:  # transfers keep a carried box above the pile as measured now
+            if top is not None:  # transfers, and the lift out that `can_reach` checks, keep above the pile as measured now
                 self.cell.set_pile_top(top)
-            last_resort = False
-            if not result.ok and result.faces and self.later:  # nothing else left: what was left for later
-                result = choose_pick(frame, self.source_grid, self.pick_config, reachable, avoid=near(failed),
-                                     catalog=self.pick_catalog)
-                last_resort = True
-            if not result.ok and result.faces and failed and not retried:
-                # every face seen failed in this item: the put-backs have moved the pile since,
-                # so each is tried once more (seed 4 at 0.7 cm ended here after 11 items)
-                failed.clear()
-                retried, last_resort = True, True
-                result = choose_pick(frame, self.source_grid, self.pick_config, reachable, avoid=near(failed),
-                                     catalog=self.pick_catalog)
+            result = choose_pick(frame, self.source_grid, self.pick_config, lambda p: self.cell.can_reach(p, 0.0),
+                                 remembered=self.remembered(failed), catalog=self.pick_catalog)
             if not result.ok:
                 return None, None, "source_empty" if not result.faces else f"unpickable: {result.reason}"
-            target, err = result.target, self.noise.pick()
-            point = target.position + [err.dx, err.dy, 0.0]
-            whole_face = RETRY_DISTANCE_M + max(target.face.length, target.face.width) / 2
-            yaw = target.yaw + err.dyaw
-            axis = self.cell.approach(point, yaw, -target.approach, clear=None if last_resort else self.tube_clear(frame, point))
-            if axis is None and not last_resort and self.cell.approach(point, yaw, -target.approach) is not None:
-                # a face the tool reaches only through the pile seen waits for every other face,
-                # as one against something higher does: it is tried when nothing else is left
-                self.later.append((target.position, whole_face))
-                why = f"the tool would meet the pile seen approaching the face at {np.round(point, 3).tolist()}; left for later"
-                self.attempts.append({"kind": "approach", "detail": why})
-                continue
-            if axis is None:
-                failed.append((target.position, whole_face))  # a tilted face whose normal the wrist cannot follow
-                self.later.append((target.position, whole_face))
-                why = f"the arm cannot approach the face at {np.round(point, 3).tolist()} close enough to its normal"
-                self.attempts.append({"kind": "approach", "detail": why})
-                continue
-            outcome = self.cell.pick(-1, point, yaw, normal=axis,
-                                     look=functools.partial(self.look_after_lift, frame, target.face),
-                                     look_again_at=self.look_again_at(point, target.higher_at))
-            if outcome.ok:
-                self.pick_load = {"pull_n": round(outcome.max_pull, 3), "moment_nm": round(outcome.max_moment, 3)}
-                self.later = [(p, r) for p, r in self.later if np.linalg.norm(target.position[:2] - p[:2]) > r]
-                return outcome.box, Picked(point, yaw, (target.position, whole_face)), ""
-            # out of reach (the box, if sealed, put back) is a face to leave out, like a stuck
-            # box; a drop fails the episode
-            if outcome.failure == "drop":
-                self.failures.append(Failure(len(self.items), "dropped", f"pick: {outcome.detail}"))
+            target = result.target
+            if target.tier == Tier.FAILED:
+                # every face seen failed in this item: the put-backs have moved the pile since,
+                # so each is tried once more (seed 4 at 0.7 cm ended here after 11 items)
+                if went_over:
+                    return None, None, f"unpickable: every face seen failed in this item, twice; the last: {why}"
+                failed.clear()
+                went_over = True
+            box, picked, kind, why = self.pick(frame, target, failed)
+            if box is not None:
+                m, kind, why = self.measure_held()
+                if not kind:
+                    return box, m, ""
+            if kind != "failure":
+                self.attempts.append({"kind": kind, "tier": str(target.tier), "detail": why[:MAX_DETAIL]})
+            if kind == "failure" or (box is not None and not self.put_back(picked, failed)):
                 return None, None, "failure"
-            failed.append((target.position, whole_face if outcome.failure in LEAVE_FACE else RETRY_DISTANCE_M))
-            if outcome.failure in LEAVE_FACE:
-                self.later.append((target.position, whole_face))
-            why = outcome.detail
-            self.attempts.append({"kind": outcome.failure, "detail": why[:MAX_DETAIL]})
-            self.cell.park()
-        return None, None, f"unpickable: {why}"
+        return None, None, why if box is not None else f"unpickable: {why}"
+
+    def pick(self, frame: DepthFrame, target: PickTarget,
+             failed: list[tuple[np.ndarray, float]]) -> tuple[int | None, Picked | None, str, str]:
+        """Pick `target`, chosen on `frame`: (held box, where, "", "") or (None, None, the
+        attempt's kind, why); kind "failure" for a drop, which ends the episode.
+
+        A face that fails moves down the candidates' order: one the tool reaches only through
+        the pile seen to `TUBE_BLOCKED`; one stuck in the pile, out of the arm's or the wrist's
+        reach, blocked or carried to `FAILED`, and to `LATER` for the next items (`self.later`,
+        until a pick there succeeds: the pile changes around it); one that did not seal is
+        tried elsewhere on it first. A face of `TUBE_BLOCKED` or after (nothing earlier is
+        left) is approached without the tube's check."""
+        err = self.noise.pick()
+        point = target.position + [err.dx, err.dy, 0.0]
+        whole_face = RETRY_DISTANCE_M + max(target.face.length, target.face.width) / 2
+        yaw = target.yaw + err.dyaw
+        checked = target.tier < Tier.TUBE_BLOCKED
+        axis = self.cell.approach(point, yaw, -target.approach, clear=self.tube_clear(frame, point) if checked else None)
+        if axis is None and checked and self.cell.approach(point, yaw, -target.approach) is not None:
+            self.later.append((target.position, whole_face, Tier.TUBE_BLOCKED))
+            return None, None, "approach", (f"the tool would meet the pile seen approaching the face at "
+                                            f"{np.round(point, 3).tolist()}; left for later")
+        if axis is None:  # a tilted face whose normal the wrist cannot follow
+            failed.append((target.position, whole_face))
+            self.later.append((target.position, whole_face, Tier.LATER))
+            return None, None, "approach", (f"the arm cannot approach the face at {np.round(point, 3).tolist()} "
+                                            "close enough to its normal")
+        outcome = self.cell.pick(-1, point, yaw, normal=axis,
+                                 look=functools.partial(self.look_after_lift, frame, target.face),
+                                 look_again_at=self.look_again_at(point, target.higher_at))
+        if outcome.ok:
+            self.pick_load = {"pull_n": round(outcome.max_pull, 3), "moment_nm": round(outcome.max_moment, 3)}
+            self.pick_tier = str(target.tier)
+            self.later = [(p, r, t) for p, r, t in self.later if np.linalg.norm(target.position[:2] - p[:2]) > r]
+            return outcome.box, Picked(point, yaw, (target.position, whole_face)), "", ""
+        if outcome.failure == "drop":
+            self.failures.append(Failure(len(self.items), "dropped", f"pick: {outcome.detail}"))
+            return None, None, "failure", ""
+        # out of reach (the box, if sealed, put back) is a face to leave out, like a stuck box
+        failed.append((target.position, whole_face if outcome.failure in LEAVE_FACE else RETRY_DISTANCE_M))
+        if outcome.failure in LEAVE_FACE:
+            self.later.append((target.position, whole_face, Tier.LATER))
+        self.cell.park()
+        return None, None, outcome.failure, outcome.detail
+
+    def measure_held(self) -> tuple[BoxMeasurement, str, str]:
+        """Measure the box in the cup at the station: (measurement, "", "") where it can be
+        packed, else (measurement, the attempt's kind, why); kind "failure" where the cup let
+        go on the way, a failure as any drop."""
+        m = self.measure()
+        if self.cell.held is None:
+            self.failures.append(Failure(len(self.items), "dropped", f"carried to the station: {self.cell.last_drop}"))
+            return m, "failure", ""
+        if m.ok:
+            self.cell.tell_payload(measured_payload(self.cell.catalog, self.cell_config.pile.density,
+                                                    (m.length, m.width, m.height), m.offset))
+        if not m.ok:
+            return m, "unmeasurable", f"unmeasurable: {m.reason}"
+        if to_cells(m.height, self.frame.cell) > self.bin_size[2]:  # a long box on its end
+            return m, "too_tall", (f"too_tall: the box stands {1000 * m.height:.0f} mm tall, the packing bin is "
+                                   f"{1000 * self.frame.inner_size[2]:.0f} mm deep")
+        return m, "", ""
+
+    def put_back(self, picked: Picked, failed: list[tuple[np.ndarray, float]]) -> bool:
+        """Put the held box back where it was picked, its face left out for this item; False
+        (a failure recorded) where that failed."""
+        failure = self.cell.put_back(picked.point, picked.tool_yaw)
+        self.carried(self.cell.put_back_force)
+        if failure:
+            kind, detail = failure
+            self.failures.append(Failure(len(self.items), OUTCOME_KINDS[kind], f"put back: {detail}"))
+            return False
+        self.cell.park()
+        failed.append(picked.face)
+        return True
 
     def check_station(self) -> None:
         """The empty cup shown to the station camera as far from it as a box face is measured
@@ -582,6 +592,7 @@ class Episode:
             "payload": {"told_kg": round(told.mass, 4), "true_kg": round(true_payload.mass, 4),
                         "com_error_mm": _mm(np.linalg.norm(told.com - true_payload.com))},
             "pick_load": self.pick_load,
+            "pick_tier": self.pick_tier,
             "pick_attempts_failed": self.attempts,  # stuck, blocked, no seal, ... before this box was picked
             "decision_ms": round(plan.decision_ms, 3),
             "cycle_s": round(float(self.cell.data.time) - self.item_started[0], 4),  # simulated, pick to settled

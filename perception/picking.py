@@ -10,10 +10,11 @@ or ragged face is pickable where the cup's whole disk fits on its points (a dist
 transform on a raster of them). The highest face within `max_tilt_deg` with such a
 point that keeps clear of the bin walls, has no higher surface over the tool head
 (above the face's plane) and is reachable is chosen; the suction point is the one
-nearest the face's centroid. Faces with something higher against their edge (a box
-lying across them, lifted with them and shaken off over the rim) come after every face
-without, whatever their height, and a face against one the cell has left for later
-(a pick of it failed) comes last.
+nearest the face's centroid. The faces are tried in one order, by `Tier`: those with
+something higher against their edge (a box lying across them, lifted with them and shaken
+off over the rim) come after every face without, whatever their height, a face against one
+the cell has left comes after those, and the faces the cell remembers (where the tool's tube
+met the pile, a pick failed in an earlier item, or in this one) come last, in that order.
 With `prefer = "pack"` the face that packs best among those as clear as the highest and
 within `pack_band_m` below it is picked instead (`pack_score`: the catalog's boxes the face
 seen can be, and how tall each would stand on it), since the face picked becomes the box's
@@ -33,6 +34,7 @@ face also when the camera's pose is a few millimetres off.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from enum import IntEnum
 from typing import Callable, Sequence
 
 import cv2
@@ -78,8 +80,8 @@ class PickConfig:
     register_on_rim: bool = True  # refer each frame to the source bin's rim: heights (perception.rim) and sideways
     rim_wall_m: float = within(0.008, "[0.002, 0.05]")  # the source bin's wall thickness, the rim band's width (perception.rim_shift; the cell sets it from its bin)
     # which of the clear faces to pick: "highest" (the highest face), or "pack": among the
-    # faces no more than `pack_band_m` below the one "highest" picks (same rank: clear, or
-    # not), the one whose box will pack best (`pack_score`: large face up, low standing height)
+    # faces no more than `pack_band_m` below the one "highest" picks (of its `Tier`), the one
+    # whose box will pack best (`pack_score`: large face up, low standing height)
     prefer: str = one_of("highest", ("highest", "pack"))
     pack_band_m: float = within(0.05, "[0, 1]")
     pack_size_tol_m: float = within(0.01, "[0, 0.1]")  # a face seen is a catalog box's face within this per side (twice: seen short)
@@ -88,10 +90,33 @@ class PickConfig:
         check_fields(self, "perception.picking")
 
 
-LEFT_FOR_LATER = "left for later (a pick failed there)"
+class Tier(IntEnum):
+    """A candidate face's place in the order faces are tried, first to last (highest first
+    within one). Perception sees the first three in the frame; the cell remembers the rest by
+    where they are (`choose_pick`'s `remembered`), and its one retry policy walks the order
+    (`Episode.pick_and_measure`)."""
+
+    CLEAR = 0  # nothing higher against the face's edge
+    AGAINST_HIGHER = 1  # something higher against its edge: a box lying across it rides up with it
+    AGAINST_LEFT = 2  # a face the cell left lies against it: the box left there may lie on it
+    TUBE_BLOCKED = 3  # the tool's tube would meet the pile seen on the way down (the cell's check)
+    LATER = 4  # a pick there got stuck, out of reach, ... in an earlier item: the pile has changed since
+    FAILED = 5  # a pick there failed in this item
+
+    def __str__(self) -> str:  # as the record names it
+        return self.name.lower()
+
+
+WAITS = {  # why a face waits for the one chosen, by its tier
+    Tier.AGAINST_HIGHER: "something higher lies against it",
+    Tier.AGAINST_LEFT: "a face left for later lies against it",
+    Tier.TUBE_BLOCKED: "the tool's tube would meet the pile seen",
+    Tier.LATER: "left for later (a pick failed there)",
+    Tier.FAILED: "a pick failed there in this item",
+}
+HIGHER_CHOSEN = "a higher face was chosen"
 PACKS_BETTER = "a face whose box packs better was chosen"
 PACK_MARGIN = 0.05  # a face must score this much better than the highest one to be preferred
-AGAINST = ("", "something higher lies against it", "a face left for later lies against it")
 
 
 @dataclass(frozen=True)
@@ -124,6 +149,7 @@ class PickTarget:
     approach: np.ndarray  # (3,) unit direction of the cup's motion onto the face (-normal)
     yaw: float  # rad, world yaw of the face's long side, in (-pi/2, pi/2]
     face: TopFace
+    tier: Tier = Tier.CLEAR
     # (3,) where something higher touches the face's edge (the middle of its points there): a
     # taller neighbour, or a box lying across it that rides up with it (from above they look
     # alike); None where nothing does
@@ -346,20 +372,22 @@ def _against_higher(face: TopFace, grid: BinGrid, points: PointsByX, cfg: PickCo
 
 def _suction_point(face: TopFace, grid: BinGrid, seen: PointsByX, cfg: PickConfig,
                    reachable: Callable[[np.ndarray], bool] | None,
-                   avoid: Callable[[np.ndarray], bool] | None) -> tuple[np.ndarray | None, str]:
-    """The valid suction point nearest the face's centroid (bin frame), or why there is none:
-    the cup's whole disk on the face's points (a partly covered face still seals), off the
-    walls, nothing higher over the tool head, not avoided, reachable."""
+                   remembered: Callable[[np.ndarray], Tier | None] | None) -> tuple[np.ndarray | None, Tier | None, str]:
+    """The valid suction point (bin frame) and the tier the cell remembers it in (None: none),
+    or why there is none: the cup's whole disk on the face's points (a partly covered face
+    still seals), off the walls, nothing higher over the tool head, reachable; the point
+    nearest the face's centroid among those of the earliest tier (a face that did not seal
+    is tried elsewhere on it first)."""
     r, cell = cfg.cup_radius_m, cfg.raster_m
     lo, shape = _raster_around(face, cfg.head_radius_m + 2 * cell, cell)
     on_face = _distance(_occupied(face.points[:, :2], lo, shape, cell), cell) >= r
     if not on_face.any():
-        return None, "the cup's disk does not fit on the face"
+        return None, None, "the cup's disk does not fit on the face"
     ij = np.argwhere(on_face)
     xy = lo + (ij + 0.5) * cell
     off_wall = _off_walls(xy, grid, r + cfg.wall_clearance_m)
     if not off_wall.any():
-        return None, "the cup would touch a bin wall"
+        return None, None, "the cup would touch a bin wall"
     above = _higher_points(face, seen, lo, np.array(shape) * cell, cfg)
     free = np.ones(len(xy), dtype=bool)
     if len(above):
@@ -367,18 +395,21 @@ def _suction_point(face: TopFace, grid: BinGrid, seen: PointsByX, cfg: PickConfi
         free = clear[ij[:, 0], ij[:, 1]] >= cfg.head_radius_m
     ok = off_wall & free
     if not ok.any():
-        return None, "something higher stands over the cup"
+        return None, None, "something higher stands over the cup"
     centroid = face.points[:, :2].mean(axis=0)
     order = np.argsort(np.hypot(*(xy[ok] - centroid).T), kind="stable")
-    avoided = 0
+    found, found_tier = None, None
     for p in xy[ok][order]:
         point = np.array([p[0], p[1], float(face.plane_z(p))])
         world = grid.pose.apply(point)
-        if avoid is not None and avoid(world):
-            avoided += 1
-        elif reachable is None or reachable(world):
-            return point, ""
-    return None, LEFT_FOR_LATER if avoided == ok.sum() else "out of the robot's reach"
+        tier = None if remembered is None else remembered(world)
+        if found is not None and tier is not None and tier >= found_tier:
+            continue  # a nearer point of this tier or an earlier one is already found
+        if reachable is None or reachable(world):
+            found, found_tier = point, tier
+            if tier is None:
+                break
+    return found, found_tier, "" if found is not None else "out of the robot's reach"
 
 
 def pack_score(face: TopFace, sizes: np.ndarray, probabilities: np.ndarray, tol: float) -> float:
@@ -418,16 +449,17 @@ def pack_score(face: TopFace, sizes: np.ndarray, probabilities: np.ndarray, tol:
 
 def choose_pick(frame: DepthFrame, grid: BinGrid, cfg: PickConfig = PickConfig(),
                 reachable: Callable[[np.ndarray], bool] | None = None,
-                avoid: Callable[[np.ndarray], bool] | None = None,
+                remembered: Callable[[np.ndarray], Tier | None] | None = None,
                 catalog: Sequence[tuple[Sequence[float], float]] | None = None) -> PickResult:
-    """The box to pick next (highest valid top face) and its suction pose; never raises
-    on bad frames. `reachable(world_point)` may veto points the arm cannot reach;
-    `avoid(world_point)` marks where the caller will not pick now (a pick failed there, or
-    its face is left for later). A face whose centre is avoided and that stands higher
-    against another face's edge puts that face last: the box left there may lie on it.
+    """The box to pick next and its suction pose: of the faces with a valid suction point,
+    the first by `Tier`, highest first within one; never raises on bad frames.
+    `reachable(world_point)` may veto points the arm cannot reach; `remembered(world_point)`
+    is the tier the cell has left a point in (a pick failed there, ...; None: none). A face's
+    tier is the later of what the frame shows of it and its suction point's: a face whose
+    centre the cell remembers puts a face it stands higher against at `AGAINST_LEFT`.
 
     With `cfg.prefer == "pack"` and the `catalog` the pile is drawn from ((size, probability)
-    pairs: `Catalog.size_distribution`), a face of the same rank as the highest pickable one
+    pairs: `Catalog.size_distribution`), a face of the same tier as the highest pickable one
     and no more than `pack_band_m` below it is picked instead where its box packs better
     (`pack_score` lower by `PACK_MARGIN`), the best such face whose suction point is valid."""
     depth = np.asarray(frame.depth)
@@ -438,70 +470,71 @@ def choose_pick(frame: DepthFrame, grid: BinGrid, cfg: PickConfig = PickConfig()
     faces, seen = detect_top_faces(frame, grid, cfg)
     if not faces:
         return PickResult(False, "no box top faces in the source bin")
-    left = [f for f in faces if avoid is not None and avoid(grid.pose.apply(f.center))]
+    left = [f for f in faces if remembered is not None and remembered(grid.pose.apply(f.center)) is not None]
     left_points = PointsByX(np.concatenate([f.points for f in left]) if left else np.zeros((0, 3)))
     seen = PointsByX(seen)
-    # 0: nothing higher against the face's edge; 1: something; 2: a face left for later
-    rank = [2 if _against_higher(f, grid, left_points, cfg) else int(_against_higher(f, grid, seen, cfg))
-            for f in faces]
-    rejected, target = [""] * len(faces), None
-    # by rank, highest first within each: a face against something higher only when no clear
-    # face can be picked, one against a face left for later last
-    for k in sorted(range(len(faces)), key=lambda k: rank[k]):
+    view = [Tier.AGAINST_LEFT if _against_higher(f, grid, left_points, cfg) else
+            Tier.AGAINST_HIGHER if _against_higher(f, grid, seen, cfg) else Tier.CLEAR for f in faces]
+    tiers, points, rejected, chosen = list(view), [None] * len(faces), [""] * len(faces), None
+    # by the frame's tier, highest first within each, until no face after can come before the one found
+    for k in sorted(range(len(faces)), key=lambda k: view[k]):
         face = faces[k]
         if face.tilt_deg > cfg.max_tilt_deg:
             rejected[k] = f"tilted {face.tilt_deg:.0f} deg"
-        elif target is not None:
-            rejected[k] = AGAINST[rank[k]] if rank[k] > rank[chosen] else "a higher face was chosen"
-        else:
-            point, rejected[k] = _suction_point(face, grid, seen, cfg, reachable, avoid)
-            if point is not None:
-                touching = _touching_higher(face, grid, left_points if rank[k] == 2 else seen, cfg)
-                target, chosen = _target(face, point, grid, touching), k
-    if target is not None and cfg.prefer == "pack" and catalog:
-        target, chosen = _pack_better(faces, rank, rejected, chosen, target, grid, seen, left_points, cfg, catalog,
-                                      reachable, avoid)
+        elif chosen is None or view[k] < tiers[chosen]:
+            points[k], held, rejected[k] = _suction_point(face, grid, seen, cfg, reachable, remembered)
+            tiers[k] = view[k] if held is None else max(view[k], held)
+            if points[k] is not None and (chosen is None or tiers[k] < tiers[chosen]):
+                chosen = k
+    if chosen is not None:
+        for k in range(len(faces)):
+            if k != chosen and not rejected[k]:
+                rejected[k] = WAITS[tiers[k]] if tiers[k] > tiers[chosen] else HIGHER_CHOSEN
+        if cfg.prefer == "pack" and catalog:
+            chosen = _pack_better(faces, view, tiers, points, rejected, chosen, grid, seen, cfg, catalog,
+                                  reachable, remembered)
     checked = [replace(f, rejected=why) for f, why in zip(faces, rejected)]
-    if target is None:
+    if chosen is None:
         return PickResult(False, "no pickable face: " + "; ".join(sorted({f.rejected for f in checked})), faces=checked)
-    return PickResult(True, "", target, faces=checked)
+    touching = _touching_higher(faces[chosen], grid, left_points if view[chosen] == Tier.AGAINST_LEFT else seen, cfg)
+    return PickResult(True, "", _target(faces[chosen], points[chosen], grid, touching, tiers[chosen]), faces=checked)
 
 
-def _pack_better(faces: list[TopFace], rank: list[int], rejected: list[str], chosen: int, target: PickTarget,
-                 grid: BinGrid, seen: PointsByX, left_points: PointsByX, cfg: PickConfig,
+def _pack_better(faces: list[TopFace], view: list[Tier], tiers: list[Tier], points: list[np.ndarray | None],
+                 rejected: list[str], chosen: int, grid: BinGrid, seen: PointsByX, cfg: PickConfig,
                  catalog: Sequence[tuple[Sequence[float], float]],
                  reachable: Callable[[np.ndarray], bool] | None,
-                 avoid: Callable[[np.ndarray], bool] | None) -> tuple[PickTarget, int]:
-    """`choose_pick`'s "pack" rule: the faces that "highest" passed over only for the one it
-    chose, as high as it within `pack_band_m` and of its rank, by `pack_score`; `rejected`
-    is updated in place."""
+                 remembered: Callable[[np.ndarray], Tier | None] | None) -> int:
+    """`choose_pick`'s "pack" rule: of the faces that "highest" passed over only for the one it
+    chose, as high as it within `pack_band_m` and of its tier, the best by `pack_score`;
+    `tiers`, `points` and `rejected` are updated in place."""
     sizes = np.array([s for s, _ in catalog], dtype=np.float64)
     probabilities = np.array([p for _, p in catalog], dtype=np.float64)
     score = {}
     floor = faces[chosen].center[2] - cfg.pack_band_m
     for k, f in enumerate(faces):
-        if k == chosen or (rank[k] == rank[chosen] and rejected[k] == "a higher face was chosen" and f.center[2] >= floor):
+        if k == chosen or (tiers[k] == tiers[chosen] and rejected[k] == HIGHER_CHOSEN and f.center[2] >= floor):
             score[k] = pack_score(f, sizes, probabilities, cfg.pack_size_tol_m)
     best = score[chosen]
     for k in sorted((k for k in score if score[k] < best - PACK_MARGIN), key=lambda k: score[k]):
-        point, why = _suction_point(faces[k], grid, seen, cfg, reachable, avoid)
-        if point is None:
-            rejected[k] = why
+        point, held, why = _suction_point(faces[k], grid, seen, cfg, reachable, remembered)
+        tier = view[k] if held is None else max(view[k], held)
+        if point is None or tier != tiers[chosen]:
+            rejected[k] = why or WAITS[tier]
             continue
-        touching = _touching_higher(faces[k], grid, left_points if rank[k] == 2 else seen, cfg)
-        rejected[chosen], rejected[k] = PACKS_BETTER, ""
-        return _target(faces[k], point, grid, touching), k
-    return target, chosen
+        points[k], tiers[k], rejected[chosen], rejected[k] = point, tier, PACKS_BETTER, ""
+        return k
+    return chosen
 
 
-def _target(face: TopFace, point: np.ndarray, grid: BinGrid, touching: np.ndarray) -> PickTarget:
-    """The pick of `point` (bin frame) on `face`, in world coordinates; `touching` are the
-    higher points against its edge (bin frame)."""
+def _target(face: TopFace, point: np.ndarray, grid: BinGrid, touching: np.ndarray, tier: Tier) -> PickTarget:
+    """The pick of `point` (bin frame) on `face`, of `tier`, in world coordinates; `touching`
+    are the higher points against its edge (bin frame)."""
     R = grid.pose.R
     axis = R @ np.array([np.cos(face.yaw), np.sin(face.yaw), 0.0])
     normal = R @ face.normal
     return PickTarget(position=grid.pose.apply(point), normal=normal, approach=-normal,
-                      yaw=wrap_half_turn(float(np.arctan2(axis[1], axis[0]))), face=face,
+                      yaw=wrap_half_turn(float(np.arctan2(axis[1], axis[0]))), face=face, tier=tier,
                       higher_at=grid.pose.apply(touching.mean(axis=0)) if len(touching) else None)
 
 

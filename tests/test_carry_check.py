@@ -18,6 +18,7 @@ import pytest
 import cell.episode as episode
 from cell.config import CellConfig
 from cell.episode_config import EpisodeConfig
+from perception.picking import Tier
 from tests.test_steep_picks import _put
 
 CATALOG = "name,length_mm,width_mm,height_mm\ncarton,170,100,60\nstick,200,50,50\n"
@@ -59,7 +60,7 @@ def _episode(tmp_path, stick_across: bool) -> episode.Episode:
     _put(ep.cell, ep.stick, where, _lying(ep, ep.stick, up=0, along=[0, 1, 0]))
     _settle(ep)
     # where a pick of the stick failed: along its middle (the carton's halves lie 6-10 cm aside)
-    ep.stick_left = [(where + [0.0, y, 0.0], 0.024) for y in np.arange(-0.1, 0.101, 0.02)]
+    ep.later = [(where + [0.0, y, 0.0], 0.024, Tier.LATER) for y in np.arange(-0.1, 0.101, 0.02)]
     return ep
 
 
@@ -73,7 +74,7 @@ def _hidden_episode(tmp_path) -> episode.Episode:
     where = floor + [0.0, 0.16, height + tall / 2 + 0.001]
     _put(ep.cell, ep.stick, where, _lying(ep, ep.stick, up=0, along=[1, 0, 0]))
     _settle(ep)
-    ep.stick_left = [(where + [x, 0.0, 0.0], 0.024) for x in np.arange(-0.04, 0.041, 0.02)]
+    ep.later = [(where + [x, 0.0, 0.0], 0.024, Tier.LATER) for x in np.arange(-0.04, 0.041, 0.02)]
     return ep
 
 
@@ -94,8 +95,9 @@ def _lying(ep: episode.Episode, box: int, up: int, along) -> np.ndarray:
 def test_a_box_lying_across_the_picked_one_is_seen_coming_along_and_put_back(tmp_path, monkeypatch, stick_across):
     ep = _episode(tmp_path, stick_across)
     monkeypatch.setattr(episode, "PICK_ATTEMPTS", 1)  # one pick: what the look says of it
+    monkeypatch.setattr(ep, "measure_held", lambda: (None, "", ""))  # no trip to the station
     try:
-        box, picked, why = ep.pick(list(ep.stick_left))
+        box, _, why = ep.pick_and_measure()
         if stick_across:
             assert box is None and [a["kind"] for a in ep.attempts] == ["carried"], (why, ep.attempts)
             assert "rose with it" in ep.attempts[0]["detail"]
@@ -113,10 +115,11 @@ def test_a_box_lying_across_the_picked_one_is_seen_coming_along_and_put_back(tmp
 def test_a_box_the_arm_hides_is_seen_from_over_the_nadir_and_put_back(tmp_path, monkeypatch, look_again):
     ep = _hidden_episode(tmp_path)
     monkeypatch.setattr(episode, "PICK_ATTEMPTS", 1)
+    monkeypatch.setattr(ep, "measure_held", lambda: (None, "", ""))
     carry = dataclasses.replace(ep.perception.carry, look_again=look_again)
     monkeypatch.setattr(ep, "perception", dataclasses.replace(ep.perception, carry=carry))
     try:
-        box, picked, why = ep.pick(list(ep.stick_left))
+        box, _, why = ep.pick_and_measure()
         stick = ep.cell.true_box(ep.stick)
         if look_again:
             assert box is None and [a["kind"] for a in ep.attempts] == ["carried"], (why, ep.attempts)

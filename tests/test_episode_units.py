@@ -121,61 +121,6 @@ def test_no_stable_fit_when_placements_fit_but_the_support_check_vetoes_each_one
     ep.cameras.close()
 
 
-def test_a_box_standing_taller_than_the_bin_is_deep_is_put_back_and_another_picked():
-    """A long box on its end in the pile (measured 25 cm tall, the packing bin is 21 cm
-    deep) is put back where it was picked and its face left out; the next box is packed.
-    The pick, the station and the put-back are stand-ins: this checks the decision."""
-    from cell.config import CellConfig, PileConfig
-    from cell.episode import Episode, Picked
-    from cell.episode_config import EpisodeConfig
-    from perception.measure import BoxMeasurement
-
-    ep = Episode(CellConfig(pile=PileConfig(min_boxes=1, fill_ratio=0.0)), EpisodeConfig(policy="bestfit", noise="none"))
-    picks, put_back, failed_faces = iter([3, 5]), [], []
-
-    def pick(failed):
-        failed_faces.append(list(failed))
-        box = ep.cell.suction.held = next(picks)  # the cup holds it
-        return box, Picked(np.array([0.1 * box, 0.4, 0.8]), 0.0, (np.array([0.1 * box, 0.4, 0.8]), 0.05)), ""
-
-    heights = iter([0.25, 0.10])
-    ep.pick = pick
-    ep.measure = lambda: BoxMeasurement(True, "", length=0.3, width=0.08, height=next(heights))
-    ep.cell.put_back = lambda point, yaw: put_back.append(point[0]) or None
-    ep.cell.park = lambda: None
-    box, m, why = ep.pick_and_measure()
-    assert (box, m.height, why) == (5, 0.10, "")
-    assert put_back == [pytest.approx(0.3)]  # the standing box went back where it was picked
-    assert len(failed_faces[1]) == 1  # and its face is left out of the next pick
-    ep.cameras.close()
-
-
-def test_a_box_the_cup_lets_go_of_on_the_way_to_the_station_is_a_dropped_box():
-    """A drop between the pick and the station (the cup's vacuum switch says the cup is
-    empty) ends the episode as a `dropped` failure, with the cup's reason; it used to read
-    as an unmeasurable box, and the next pick went on. Stand-ins for the pick and the move."""
-    from cell.config import CellConfig, PileConfig
-    from cell.episode import Episode, Picked
-    from cell.episode_config import EpisodeConfig
-    from perception.measure import BoxMeasurement
-
-    ep = Episode(CellConfig(pile=PileConfig(min_boxes=1, fill_ratio=0.0)), EpisodeConfig(policy="bestfit", noise="none"))
-
-    def pick(failed):
-        ep.cell.suction.held = 0
-        return 0, Picked(np.array([0.0, 0.4, 0.8]), 0.0, (np.array([0.0, 0.4, 0.8]), 0.05)), ""
-
-    def measure():  # the cup lets go on the way
-        ep.cell.suction.held, ep.cell.last_drop = None, "box 0: suction moment 2.90 N m > 2.00 N m"
-        return BoxMeasurement(False, "no box in the cup")
-
-    ep.pick, ep.measure = pick, measure
-    assert ep.pick_and_measure() == (None, None, "failure")
-    assert [f.kind for f in ep.failures] == ["dropped"] and "station" in ep.failures[0].detail
-    assert "2.90 N m" in ep.failures[0].detail
-    ep.cameras.close()
-
-
 def test_a_deliberating_episode_expects_its_catalog_never_its_pile():
     from cell.config import CellConfig, PileConfig
     from cell.episode import Episode
@@ -191,27 +136,3 @@ def test_a_deliberating_episode_expects_its_catalog_never_its_pile():
     np.testing.assert_array_equal(ep.policy.sampler.probabilities, p)
     record = ep.record("max_items", 0.0, 0.0)
     assert record.deliberate == "2,3,1" and record.policy == "gopt"
-
-
-def test_a_box_the_cup_lets_go_of_while_it_is_put_back_is_a_dropped_box():
-    """A put-back is a carrying move like any other: a drop on it (the cell says "drop") ends
-    the episode as `dropped`, not as an IK failure, and it counts as a carrying move."""
-    from cell.config import CellConfig, PileConfig
-    from cell.episode import Episode, Picked
-    from cell.episode_config import EpisodeConfig
-    from perception.measure import BoxMeasurement
-
-    ep = Episode(CellConfig(pile=PileConfig(min_boxes=1, fill_ratio=0.0)), EpisodeConfig(policy="bestfit", noise="none"))
-
-    def pick(failed):
-        box = ep.cell.suction.held = 0
-        return box, Picked(np.array([0.1, 0.4, 0.8]), 0.0, (np.array([0.1, 0.4, 0.8]), 0.05)), ""
-
-    ep.pick = pick
-    ep.measure = lambda: BoxMeasurement(False, "the box hangs too askew")
-    ep.cell.put_back = lambda point, yaw: ("drop", "box 0: suction pull 80 N > 75 N")
-    box, m, why = ep.pick_and_measure()
-    assert (box, why) == (None, "failure")
-    assert [(f.kind, f.detail) for f in ep.failures] == [("dropped", "put back: box 0: suction pull 80 N > 75 N")]
-    assert ep.moves == 1
-    ep.cameras.close()

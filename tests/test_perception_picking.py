@@ -13,7 +13,7 @@ from benchmarks import perception_scenes as ps  # noqa: E402
 from cell.cameras import CameraRenderer  # noqa: E402
 from perception.camera import DepthFrame, Pose  # noqa: E402
 from perception.heightmap import BinGrid  # noqa: E402
-from perception.picking import PickConfig, choose_pick  # noqa: E402
+from perception.picking import WAITS, PickConfig, Tier, choose_pick  # noqa: E402
 
 CFG = PickConfig()
 
@@ -131,10 +131,33 @@ def test_a_face_under_one_left_for_later_comes_last():
     assert first.ok and box_under(grid.pose.inverse().apply(first.target.position), truth) == 1
     left = first.target.face.center
 
-    def avoid(world):
-        return np.linalg.norm(grid.pose.inverse().apply(world)[:2] - left[:2]) < 0.06
+    def remembered(world):
+        return Tier.LATER if np.linalg.norm(grid.pose.inverse().apply(world)[:2] - left[:2]) < 0.06 else None
 
-    res = choose_pick(frame, grid, CFG, avoid=avoid)
+    res = choose_pick(frame, grid, CFG, remembered=remembered)
     assert res.ok and box_under(grid.pose.inverse().apply(res.target.position), truth) == 3
     reasons = {f.rejected for f in res.faces}
-    assert "a face left for later lies against it" in reasons and "left for later (a pick failed there)" in reasons
+    assert WAITS[Tier.AGAINST_LEFT] in reasons and WAITS[Tier.LATER] in reasons
+
+
+def test_the_faces_the_cell_remembers_come_in_tier_order_after_every_face_seen():
+    # four boxes apart, the higher the later the cell has left it: the lowest seen clear goes
+    # first, then the one whose tube was blocked, then the one left for later in an earlier
+    # item, and one failed in this item last, whatever their heights
+    grid = source_grid()
+    boxes = [ps.SceneBox(np.array([x, y, h / 2]), 0.0, np.array([0.04, 0.03, h / 2]))
+             for x, y, h in ((0.1, 0.1, 0.04), (0.33, 0.1, 0.07), (0.1, 0.25, 0.1), (0.33, 0.25, 0.13))]
+    frame, truth = render(grid, boxes)
+    left = {1: Tier.TUBE_BLOCKED, 2: Tier.LATER, 3: Tier.FAILED}
+
+    def remembered(world):
+        return left.get(box_under(grid.pose.inverse().apply(world), truth, tol=0.01))
+
+    order = []
+    for _ in range(4):
+        res = choose_pick(frame, grid, CFG, remembered=remembered)
+        assert res.ok
+        box = box_under(grid.pose.inverse().apply(res.target.position), truth)
+        order.append((box, res.target.tier))
+        left[box] = Tier.FAILED  # tried, and failed
+    assert order == [(0, Tier.CLEAR), (1, Tier.TUBE_BLOCKED), (2, Tier.LATER), (3, Tier.FAILED)]

@@ -11,7 +11,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from benchmarks import perception_scenes as ps  # noqa: E402
-from perception.picking import AGAINST, PACKS_BETTER, PickConfig, TopFace, choose_pick, pack_score  # noqa: E402
+from perception.picking import PACKS_BETTER, WAITS, PickConfig, Tier, TopFace, choose_pick, pack_score  # noqa: E402
 from policy.errors import InputError  # noqa: E402
 from test_perception_picking import box_under, render, source_grid  # noqa: E402
 
@@ -57,7 +57,7 @@ def test_the_band_keeps_safety_a_much_lower_face_is_not_preferred():
     index, res = picked(PickConfig(prefer="pack"), boxes)
     assert index != 0
     lying = min(res.faces, key=lambda f: np.hypot(*(f.center[:2] - [0.12, 0.17])))
-    assert lying.rejected == AGAINST[1]
+    assert lying.rejected == WAITS[Tier.AGAINST_HIGHER]
 
 
 def test_pack_score_reads_the_standing_height_off_the_face_and_the_catalog():

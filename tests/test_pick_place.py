@@ -202,7 +202,8 @@ def test_the_source_transfer_height_follows_the_pile_as_the_overhead_camera_meas
     true_top = max(b.pos[2] + _top_z(b) for b in cell.true_boxes() if b.location == "source")
     cell.set_pile_top(0.0)  # far below the pile: the rim keeps it up
     assert cell.transfer_z["source"] == pytest.approx(cell._rim("source") + margin)
-    box, picked, why = ep.pick([])
+    ep.measure_held = lambda: (None, "", "")  # no trip to the station
+    box, _, why = ep.pick_and_measure()
     assert box is not None, why
     assert abs(cell.transfer_z["source"] - (true_top + margin)) < 0.01, (cell.transfer_z["source"], true_top + margin)
     ep.cameras.close()

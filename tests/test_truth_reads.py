@@ -41,7 +41,7 @@ ALLOWED = {
     ("cell/episode.py", "Episode.step"):
         "records the item (true size, payload, pose, heightmap error) and judges the placement",
     ("cell/episode.py", "Episode.pick"): "records the peak cup load lifting the box out (the seal's physics)",
-    ("cell/episode.py", "Episode.pick_and_measure"): "counts a put-back that met something hard (dangerous operations)",
+    ("cell/episode.py", "Episode.put_back"): "counts a put-back that met something hard (dangerous operations)",
     ("cell/episode.py", "Episode.record"): "the record: true utilization, boxes lost, MuJoCo's warnings",
     ("cell/episode.py", "Episode.show_status"): "the video's text overlay (true utilization)",
     ("cell/episode.py", "Episode.judge_lost"): "judges boxes that left the source bin other than in the cup",
