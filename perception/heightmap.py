@@ -113,8 +113,9 @@ class HeightmapConfig:
     close_gaps_cells: int = within(5, "[0, 100]")
     min_coverage: float = within(0.5, "[0, 1]")  # fraction of cells observed for the heightmap to be valid
     # the placement memory (perception.bin_map): hidden cells the robot's own placements
-    # explain read the memory's surface, not the occlusion bound (off: today's map)
-    memory: bool = False
+    # explain read the memory's surface, not the occlusion bound (off: the bound alone; on,
+    # the paper's cell packed 48.3 % at 0.7 cm against 42.6 %, docs/bin-map.md)
+    memory: bool = True
     memory_margin_m: float = within(0.0005, "[0, 0.05]")  # a remembered footprint grown by this (placement error; boxes stand about 1 mm inside cell boundaries, a wider margin spills onto a ring of cells)
     memory_top_margin_m: float = within(0.003, "[0, 0.05]")  # an unseen remembered top raised by this
     memory_tolerance_m: float = within(0.008, "[0.001, 0.05]")  # a seen height this close to memory agrees with it

@@ -82,7 +82,8 @@ class PickConfig:
     rim_wall_m: float = within(0.008, "[0.002, 0.05]")  # the source bin's wall thickness, the rim band's width (perception.rim_shift; the cell sets it from its bin)
     # which of the clear faces to pick: "highest" (the highest face), or "pack": among the
     # faces no more than `pack_band_m` below the one "highest" picks (of its `Tier`), the one
-    # whose box will pack best (`pack_score`: large face up, low standing height)
+    # whose box will pack best (`pack_score`: large face up, low standing height). "pack"
+    # measured no better on the paper's cell (42.2 % against 42.6 % at 0.7 cm, docs/bin-map.md)
     prefer: str = one_of("highest", ("highest", "pack"))
     pack_band_m: float = within(0.05, "[0, 1]")
     pack_size_tol_m: float = within(0.01, "[0, 0.1]")  # a face seen is a catalog box's face within this per side (twice: seen short)

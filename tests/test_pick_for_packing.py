@@ -79,11 +79,11 @@ def test_both_switches_from_the_cell_config(tmp_path):
     from cell.config import CellConfig
 
     default = CellConfig().perception
-    assert default.picking.prefer == "highest" and default.heightmap.memory is False  # today's behaviour
+    assert default.picking.prefer == "highest" and default.heightmap.memory is True  # the measured better rules
     toml = tmp_path / "on.toml"
-    toml.write_text('[perception.heightmap]\nmemory = true\n\n[perception.picking]\nprefer = "pack"\npack_band_m = 0.04\n')
+    toml.write_text('[perception.heightmap]\nmemory = false\n\n[perception.picking]\nprefer = "pack"\npack_band_m = 0.04\n')
     on = CellConfig.from_toml(toml).perception
-    assert on.heightmap.memory is True and on.picking.prefer == "pack" and on.picking.pack_band_m == 0.04
+    assert on.heightmap.memory is False and on.picking.prefer == "pack" and on.picking.pack_band_m == 0.04
     toml.write_text('[perception.picking]\nprefer = "flat"\n')
     with pytest.raises(InputError):
         CellConfig.from_toml(toml)
