@@ -740,10 +740,7 @@ class Cell:
             return PlaceOutcome(False, None, "not_holding", "no box in the hand")
         target = np.asarray(target, dtype=float)
         self._check_target(target, yaw, grasp)
-        _, rot = self.tcp_pose()
-        current_yaw = float(np.arctan2(rot[1, 0], rot[0, 0]))
-        tool_yaw = yaw - grasp.yaw
-        tool_yaw += np.pi * np.round((current_yaw - tool_yaw) / np.pi)  # box is symmetric: least wrist travel
+        tool_yaw = self._placing_yaw(target, yaw - grasp.yaw, grasp)
         reach = TcpPose(target, tool_yaw).rotation() @ grasp.offset  # TCP -> the box's bottom centre, world
         levels = sorted({float(z) for z in seen if z > target[2]}, reverse=True)
         slow_z = (levels[0] if levels else float(target[2])) + mc.slow_distance
@@ -782,6 +779,20 @@ class Cell:
         kind = "collision" if mon.max_force > mc.max_placement_force else None
         detail = f"carried box pressed against {mon.max_force_with} with {mon.max_force:.0f} N" if kind else ""
         return self._place_outcome(box, kind is None, kind, detail, mon, rest, t0, set_down)
+
+    def _placing_yaw(self, target: np.ndarray, tool_yaw: float, grasp: Grasp) -> float:
+        """The tool yaw to set the box down with: a box looks the same turned half round, so of
+        `tool_yaw` and it plus a half turn the one with the least wrist travel from where the arm
+        is, unless the IK reaches the box's target pose only with the other (paper seed 13 at 0 cm:
+        by a far wall the way down stopped 1.1 mm short of a target the turned wrist reaches)."""
+        _, rot = self.tcp_pose()
+        current = float(np.arctan2(rot[1, 0], rot[0, 0]))
+        near = tool_yaw + np.pi * np.round((current - tool_yaw) / np.pi)
+        for candidate in (near, near + (np.pi if current >= near else -np.pi)):
+            pose = TcpPose(target - TcpPose(target, candidate).rotation() @ grasp.offset, candidate)
+            if not isinstance(self.ik.solve(pose, self.seeds["packing"], self.seeds["packing"]), IKFailure):
+                return candidate
+        return near
 
     def _set_down(self, target: np.ndarray, yaw: float, grasp: Grasp, reach: np.ndarray, tool_yaw: float,
                   slow_z: float, levels: list[float], mon: _Monitor, log: dict[str, Any]) -> tuple[str, str] | None:
