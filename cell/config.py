@@ -249,6 +249,32 @@ class MotionConfig:
 
 
 @dataclass(frozen=True)
+class StagingConfig:
+    """The `[staging]` table: a shelf beside the arm where a box that fits nowhere yet (or that
+    the policy would rather not pack yet) is set down and picked back later (cell/staging.py).
+    `slots = 0`: no shelf in the scene, the episode ends at the first box that fits nowhere."""
+
+    slots: int = within(0, "[0, 6]")  # boxes the shelf holds, side by side along y
+    # the shelf's centre in plan view: on the arm's free side, opposite the station, clear of
+    # both bins' tables, within the reach of a top-down pick
+    center_xy: Vec2 = within((-0.62, 0.0), "[-10, 10]")
+    height: float = within(0.60, "[0.2, 1.2]")  # its top, world z: the bins' table height
+    slot_pitch: float = within(0.22, "[0.05, 1]")  # m between slot centres along y
+    depth: float = within(0.26, "[0.05, 1]")  # m along x
+    # how the next box is chosen among the box in hand and the staged ones: `policy` scores each
+    # candidate's placement by the policy's own score (GOPT: its critic's value), falling back
+    # on `volume` (the largest measured box that fits first) for a policy without one
+    choose: str = one_of("policy", ("policy", "volume"))
+
+    def __post_init__(self) -> None:
+        check_fields(self, "staging")
+
+    def slot_xy(self, slot: int) -> tuple[float, float]:
+        """World xy of slot `slot`'s centre."""
+        return (self.center_xy[0], self.center_xy[1] + (slot - (self.slots - 1) / 2) * self.slot_pitch)
+
+
+@dataclass(frozen=True)
 class JudgeConfig:
     """The `[judge]` table: what the simulator's truth calls a failure or a dangerous move, beyond
     the `[episode]` table's tilt, displacement and rim limits."""
@@ -404,6 +430,7 @@ class CellConfig:
     episode: EpisodeConfig = field(default_factory=EpisodeConfig)  # the base `--flags` override
     clearance: ClearanceConfig = field(default_factory=ClearanceConfig)  # buffer_mode = "adaptive"
     judge: JudgeConfig = field(default_factory=JudgeConfig)  # what the truth calls misplaced or dangerous
+    staging: StagingConfig = field(default_factory=StagingConfig)  # the shelf (slots = 0: none)
 
     def __post_init__(self) -> None:
         s, pile = self.suction, self.pile
@@ -430,6 +457,13 @@ class CellConfig:
                 max(abs(b.center_xy[0]), abs(b.center_xy[1])) + max(b.inner_size[:2]) / 2 <= half,
                 f"{name} bin is outside the scene",
             )
+        st = self.staging
+        if st.slots:  # the largest box, set down square on its slot, stays on the shelf and off its neighbours
+            _require(catalog.max_edge + 0.02 <= min(st.slot_pitch, st.depth),
+                     f"staging: catalog {catalog.name}'s largest edge {1000 * catalog.max_edge:g} mm needs "
+                     f"slot_pitch and depth of at least {1000 * catalog.max_edge + 20:g} mm")
+            _require(max(abs(st.center_xy[0]) + st.depth / 2, abs(st.center_xy[1]) + st.slots * st.slot_pitch / 2) <= half,
+                     "the staging shelf is outside the scene")
 
     @classmethod
     def from_toml(cls, path: str | Path, base: "CellConfig | None" = None) -> "CellConfig":
@@ -450,6 +484,11 @@ class CellConfig:
         if not path.is_file():
             raise InputError(f"unknown cell preset {name!r} (shipped: {', '.join(preset_names())})")
         return cls.from_toml(path)
+
+
+def with_staging(config: CellConfig, slots: int) -> CellConfig:
+    """`config` with a staging shelf of `slots` slots (0: none), checked as a TOML value is."""
+    return dataclasses.replace(config, staging=dataclasses.replace(config.staging, slots=slots))
 
 
 def preset_names() -> list[str]:

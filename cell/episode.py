@@ -35,6 +35,7 @@ from cell.ground_truth import fits_on_truth, true_heightmap, true_utilization
 from cell.records import EpisodeRecord, Failure, Stat, provenance
 from cell.robot.payload import measured_payload
 from cell.sim import Cell, Grasp, instability
+from cell.staging import AGAIN, Shelf
 from cell.planning.clearance import Fit, PlacedBox, SideSigmas, Sides, fit_in_footprint, inflation, side_sigmas
 from cell.planning.calibration import Calibration, calibration_path, load_calibration
 from cell.planning.futures import future_item_cells
@@ -106,6 +107,27 @@ class Plan:
 
 
 @dataclass(frozen=True)
+class Choice:
+    """The policy's plan for one measured box on the map (`Episode.choose`)."""
+
+    obs: Observation
+    plan: Plan | None  # None: it fits nowhere
+    size: tuple[float, float]  # the planned (buffered) length and width, m
+    vetoed: int  # the policy's choices the cell's checks vetoed first
+
+
+@dataclass(frozen=True)
+class BinView:
+    """The packing bin as one look saw it, and what the judge reads beside it."""
+
+    packing: list[DepthFrame]
+    hm: HeightmapResult
+    planned_on: np.ndarray  # the map the policy plans on (gaps closed)
+    truth: np.ndarray  # the true heightmap (judging only)
+    memory_record: dict[str, Any] | None
+
+
+@dataclass(frozen=True)
 class Picked:
     """Where the box in hand was picked: to put it back there, and to leave its face out after."""
 
@@ -174,6 +196,8 @@ class Episode:
         self.collapsed = self.moves = self.dangerous_ops = 0
         self.false_no_fit: bool | None = None  # set where the episode ends no_fit (judged on the truth)
         self.item_started = (0.0, 0.0)  # sim time and TCP path when the item in hand was started
+        self.shelf = Shelf(self) if cell_config.staging.slots else None  # the staging shelf, if the cell has one
+        self.picked: Picked | None = None  # where the box in hand came from in the source bin
 
     # ------------------------------------------------------------------ sensing
     def look(self, camera: str, self_filter: bool = False) -> DepthFrame:
@@ -240,9 +264,9 @@ class Episode:
                 self.failures.append(Failure(len(self.items), "dropped", f"carried to the station: {self.cell.last_drop}"))
                 return None, None, "failure"
             if m.ok:
-                self.cell.tell_payload(measured_payload(self.cell.catalog, self.cell_config.pile.density,
-                                                        (m.length, m.width, m.height), m.offset))
+                self.tell_measured(m)
             if m.ok and to_cells(m.height, self.frame.cell) <= self.bin_size[2]:
+                self.picked = picked
                 return box, m, ""
             # unmeasurable, or standing taller than the packing bin is deep (a long box on
             # its end): back where it was, and another face (another box) first
@@ -354,6 +378,16 @@ class Episode:
         self.station = StationCorrection.from_looks(*looks)
         self.station_check = {"shift_mm": [_mm(v) for v in self.station.shift],
                               "tilt_mm_per_m": [_mm(v) for v in self.station.tilt]}
+
+    def tell_measured(self, m: BoxMeasurement) -> None:
+        """The controller told the measured box's payload (cell.robot.payload)."""
+        self.cell.tell_payload(measured_payload(self.cell.catalog, self.cell_config.pile.density,
+                                                (m.length, m.width, m.height), m.offset))
+
+    def grasp(self, m: BoxMeasurement) -> Grasp:
+        """The box in the cup as the station measured it; measure_box's yaw is in the cup's xy
+        plane, whose y axis is the world's yaw - 90 deg."""
+        return Grasp(offset=np.array([m.offset[0], m.offset[1], m.height]), yaw=-m.yaw, footprint=(m.length, m.width))
 
     def measure(self) -> BoxMeasurement:
         self.cell.present_at_station()
@@ -517,13 +551,9 @@ class Episode:
         return bool(lost)
 
     # ------------------------------------------------------------------ one item
-    def step(self, item: int) -> str | None:
-        """Handle one item; the reason the episode ends, or None to go on."""
-        self.item_started = (float(self.cell.data.time), self.cell.tcp_path_m)
-        box, m, why = self.pick_and_measure()
-        if box is None:
-            return why
-        truth_in_hand, told, true_payload = self.cell.true_box(box), self.cell.payload, self.cell.true_payload()
+    def look_at_bin(self) -> BinView | str:
+        """The packing cameras' look fused into the map (with the placement memory where on), or
+        why the episode ends (`no_heightmap`)."""
         packing = self.look_into_packing_bin()
         memory_record = None
         if self.heightmap_config.memory:  # the frames fused with the robot's placement memory (perception.bin_map)
@@ -534,19 +564,60 @@ class Episode:
         if not hm.ok:
             return f"no_heightmap: {hm.reason}"
         truth = true_heightmap(self.cell.true_boxes(), self.frame)
-        hm_err = hm.heightmap * self.frame.cell - truth  # signed: over-reads cost space, under-reads boxes
         if memory_record is not None:  # judging: how far the map reads below the truth (beyond its rounding)
-            memory_record["under_max_mm"] = _mm(max(0.0, -float(hm_err.min()) - hm.round_margin_m))
+            memory_record["under_max_mm"] = _mm(max(0.0, -float((hm.heightmap * self.frame.cell - truth).min())
+                                                    - hm.round_margin_m))
         planned_on = close_gaps(hm.heightmap, self.heightmap_config.close_gaps_cells, self.bin_size[2])
+        return BinView(packing, hm, planned_on, truth, memory_record)
+
+    def choose_for(self, m: BoxMeasurement, view: BinView) -> Choice:
+        """`choose` for the measured box `m` on the map of `view`."""
+        return Choice(*self.choose(view.planned_on, view.hm, m, self.sigmas(m, view.hm.noisy), view.packing[0].depth))
+
+    def box_to_pack(self, item: int) -> tuple[int, BoxMeasurement, Choice, BinView, int | None] | str:
+        """The next box in the hand with its plan: from the source, or with a staging shelf the
+        best of the box in hand and the staged ones (`cell.staging.Shelf.decide`); or why the
+        episode ends."""
+        while True:
+            box, m, why = self.pick_and_measure()
+            if box is None and not (why == "source_empty" and self.shelf is not None and self.shelf.staged()):
+                return why
+            if box is None:  # the last placement left the arm over the packing bin, in its cameras' view
+                self.cell.park()
+            view = self.look_at_bin()
+            if isinstance(view, str):
+                return view
+            hand = None if m is None else self.choose_for(m, view)
+            decided = None if self.shelf is None else self.shelf.decide(item, box, m, hand, view)
+            if decided == AGAIN:
+                continue
+            if isinstance(decided, str):
+                return decided
+            if decided is not None:
+                return (*decided[:3], view, decided[3])
+            assert box is not None and m is not None and hand is not None
+            if hand.plan is None:
+                if not hand.vetoed:  # judged on the truth: would the same item have fitted the true surface?
+                    sizes = self.planned_sizes(m, self.sigmas(m, view.hm.noisy))
+                    self.false_no_fit = fits_on_truth(view.truth, self.frame, self.item_cells(sizes[0], m))
+                return "no_stable_fit" if hand.vetoed else "no_fit"
+            return box, m, hand, view, None
+
+    def step(self, item: int) -> str | None:
+        """Handle one item; the reason the episode ends, or None to go on."""
+        self.item_started = (float(self.cell.data.time), self.cell.tcp_path_m)
+        chosen = self.box_to_pack(item)
+        if isinstance(chosen, str):
+            return chosen
+        box, m, choice, view, from_slot = chosen
+        truth_in_hand, told, true_payload = self.cell.true_box(box), self.cell.payload, self.cell.true_payload()
+        hm, planned_on, packing, memory_record = view.hm, view.planned_on, view.packing, view.memory_record
+        hm_err = hm.heightmap * self.frame.cell - view.truth  # signed: over-reads cost space, under-reads boxes
         sigmas = self.sigmas(m, hm.noisy)
-        obs, plan, size, vetoed = self.choose(planned_on, hm, m, sigmas, packing[0].depth)
-        if plan is None:
-            if not vetoed:  # judged on the truth: would the same item have fitted the true surface?
-                self.false_no_fit = fits_on_truth(truth, self.frame, self.item_cells(self.planned_sizes(m, sigmas)[0], m))
-            return "no_stable_fit" if vetoed else "no_fit"
+        obs, plan, size, vetoed = choice.obs, choice.plan, choice.size, choice.vetoed
+        assert plan is not None
         before = {j: self.cell.true_box(j).pos.copy() for j in self.placed}
-        # measure_box's yaw is in the cup's xy plane, whose y axis is the world's yaw - 90 deg
-        grasp = Grasp(offset=np.array([m.offset[0], m.offset[1], m.height]), yaw=-m.yaw, footprint=(m.length, m.width))
+        grasp = self.grasp(m)
         taken: list[dict[str, Any]] = []  # slots found occupied or out of reach, the box brought back up
         while True:
             p, c = plan.placement, self.frame.cell
@@ -618,6 +689,7 @@ class Episode:
             "cycle_s": round(float(self.cell.data.time) - self.item_started[0], 4),  # simulated, pick to settled
             "trajectory_m": round(self.cell.tcp_path_m - self.item_started[1], 4),  # the TCP's path
             "plans_rejected": vetoed,
+            **({} if self.shelf is None else {"from_slot": from_slot}),  # the shelf's slot it was picked back from
             "failures": [f.kind for f in failures],
             **({} if memory_record is None else {"memory": memory_record}),
         })
@@ -653,6 +725,7 @@ class Episode:
             cycle_s=round(float(self.cell.data.time) / len(packed), 4) if packed else None,
             plans_rejected=self.plans_rejected,
             station_check=self.station_check,
+            staging=None if self.shelf is None else self.shelf.record(),
             physics_warnings=warnings,
             items=packed,
             **provenance(self.cell_config, cfg, getattr(self.policy, "checkpoint_sha256", "")),

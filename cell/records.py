@@ -119,6 +119,9 @@ class EpisodeRecord:
     carrying_moves: int = 0
     trajectory_m: float = 0.0
     cycle_s: float | None = None
+    # the staging shelf (cell.staging): {"slots", "moves" (each with its simulated seconds "s"),
+    # "s" (all of them), "left" (boxes still on the shelf)}; None for a cell without one
+    staging: dict[str, Any] | None = None
     items: list[dict[str, Any]] = field(default_factory=list)  # per-item details
     error: str | None = None  # set when the episode crashed; the record is kept, not lost
 

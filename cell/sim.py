@@ -101,7 +101,7 @@ class TrueBox:
     yaw: float  # rad, of the first footprint axis, in [-pi/2, pi/2)
     tilt_deg: float  # angle between up_axis and world z
     speed: float  # m/s of the centre
-    location: str  # "source", "packing", "held", "elsewhere"
+    location: str  # "source", "packing", "held", "staging" (on the shelf), "elsewhere"
 
     @property
     def up(self) -> np.ndarray:
@@ -241,6 +241,8 @@ class Cell:
         pile_top = max(box_top(self.model, self.data, b, g) for b, g in zip(self.box_bodies, self.box_geoms))
         self.transfer_z = {"source": transfer_height(config, "source", pile_top, self.catalog.max_edge),
                            "station": station_height(config, self.catalog.max_edge)}
+        if config.staging.slots:  # a box picked off the shelf is not measured again until the station
+            self.transfer_z["staging"] = transfer_height(config, "staging", swing_top(config, "staging"), self.catalog.max_edge)
 
     # ------------------------------------------------------------------ ground truth
     def true_boxes(self) -> list[TrueBox]:
@@ -271,6 +273,10 @@ class Cell:
             b = getattr(self.config.bins, name)
             if np.all(np.abs(p[:2] - b.center_xy) < np.array(b.inner_size[:2]) / 2) and p[2] > self.config.bins.table_height:
                 return name
+        st = self.config.staging
+        if st.slots and p[2] > st.height and abs(p[0] - st.center_xy[0]) < st.depth / 2 and \
+                abs(p[1] - st.center_xy[1]) < st.slots * st.slot_pitch / 2:
+            return "staging"
         return "elsewhere"
 
     def true_pick_candidates(self, max_tilt_deg: float = 30.0) -> list[TrueBox]:
@@ -389,24 +395,25 @@ class Cell:
 
     # ------------------------------------------------------------------ actions
     def pick(self, box: int, point: np.ndarray, yaw: float, normal: np.ndarray | None = None,
-             look: Callable[[np.ndarray], str] | None = None, look_again_at: np.ndarray | None = None) -> PickOutcome:
+             look: Callable[[np.ndarray], str] | None = None, look_again_at: np.ndarray | None = None,
+             region: str = "source") -> PickOutcome:
         """Suction pick at `point` on the box's top face, tool yaw `yaw`, approaching along the
         face `normal` (default straight down; a tilted face is approached square-on). `look`,
         called with the box lifted clear of where it lay and the arm still, says what came
         along with it ("" for nothing), given how far the cup has moved the box sideways since
         the first look (world, m); anything puts the box back ("carried"). With `look_again_at`
         (world xy), a box the first look passed is looked at once more, held still there at
-        the transfer height."""
+        the transfer height. `region`: where the box lies, the source bin or the staging shelf."""
         t0, mc = self.data.time, self.config.motion
         point = np.asarray(point, dtype=float)
         if self.suction.held is not None:
             return PickOutcome(False, self.suction.held, "no_seal", "already holding a box")
         self.suction.enable_pad()
         up = np.array([0.0, 0.0, 1.0]) if normal is None else np.asarray(normal, dtype=float) / np.linalg.norm(normal)
-        above = TcpPose(np.array([point[0], point[1], self.transfer_z["source"]]), yaw)
+        above = TcpPose(np.array([point[0], point[1], self.transfer_z[region]]), yaw)
         slow = TcpPose(point + mc.slow_distance * up, yaw, -up)
         below = TcpPose(point - mc.slow_distance * up, yaw, -up)
-        failure = self._transfer(above, "source", toward=slow)
+        failure = self._transfer(above, region, toward=slow)
         if not failure:
             failure = self._line(above, slow, mc.max_tcp_speed)
             if not failure:
@@ -433,7 +440,7 @@ class Cell:
         # pad's contact load rings for ~40 ms here, at up to 6 N m, none of it a real peel)
         self._hold(mc.attach_dwell, None)
         mon = _Monitor()
-        failure = self._lift_out(point, up, yaw, mon, look, look_again_at)
+        failure = self._lift_out(point, up, yaw, mon, look, look_again_at, region)
         detail = f"requested box {box}, sealed box {seal.box}" if 0 <= box != seal.box else ""
         load = (mon.max_pull, mon.max_moment)
         if mon.dropped:
@@ -445,7 +452,7 @@ class Cell:
 
     def _lift_out(self, point: np.ndarray, up: np.ndarray, yaw: float, mon: _Monitor,
                   look: Callable[[np.ndarray], str] | None = None,
-                  look_again_at: np.ndarray | None = None) -> tuple[str, str] | None:
+                  look_again_at: np.ndarray | None = None, region: str = "source") -> tuple[str, str] | None:
         """Take a sealed box out of the pile: slowly (`unstick_speed`) straight out along the
         face normal (a nested box slides out of its neighbours instead of levering them),
         then up at `lift_speed` until its bottom is above where its top was (its height
@@ -460,8 +467,8 @@ class Cell:
         kind, detail) or None; a drop is left in `mon`."""
         mc = self.config.motion
         start = self._current_pose()
-        unstuck, clear = self._lift_poses(start.pos, up, yaw)
-        lifted = TcpPose(np.array([point[0], point[1], self.transfer_z["source"]]), yaw)
+        unstuck, clear = self._lift_poses(start.pos, up, yaw, region)
+        lifted = TcpPose(np.array([point[0], point[1], self.transfer_z[region]]), yaw)
         rating = self.config.suction
         loads: list[tuple[float, float]] = []
 
@@ -535,7 +542,7 @@ class Cell:
                              f"put back{let_go}")
         return None
 
-    def _lift_poses(self, start: np.ndarray, up: np.ndarray, yaw: float) -> tuple[TcpPose, TcpPose]:
+    def _lift_poses(self, start: np.ndarray, up: np.ndarray, yaw: float, region: str = "source") -> tuple[TcpPose, TcpPose]:
         """Where a lift out of the pile goes from the cup at `start`: `lift_distance` out
         along the face normal (`unstuck`), then up until the box's bottom is above where its
         top was (`clear`; its height is not known yet, at most `pile.max_edge`), turning the
@@ -548,7 +555,7 @@ class Cell:
         the cup was swung into it)."""
         mc = self.config.motion
         unstuck = TcpPose(start + mc.lift_distance * self._away_from_walls(start, up), yaw, -up)
-        clear_z = min(self.transfer_z["source"], max(unstuck.pos[2], start[2] + self.catalog.max_edge + mc.slow_distance))
+        clear_z = min(self.transfer_z[region], max(unstuck.pos[2], start[2] + self.catalog.max_edge + mc.slow_distance))
         lo, hi = self._source_interior()
         reach = self.catalog.max_edge / np.sqrt(2.0)
         lean = np.asarray(up, dtype=float)[:2]
@@ -725,7 +732,8 @@ class Cell:
         out[:2] = np.where(lo <= hi, np.clip(out[:2], lo, hi), out[:2])
         return out
 
-    def place(self, target: np.ndarray, yaw: float, grasp: Grasp, seen: Sequence[float] = ()) -> PlaceOutcome:
+    def place(self, target: np.ndarray, yaw: float, grasp: Grasp, seen: Sequence[float] = (),
+              region: str = "packing") -> PlaceOutcome:
         """Put the held box's bottom-face centre at `target` (world) with box yaw `yaw`, release, retreat.
 
         Fast down to the rim, then guarded by the wrist sensor all the way (`_set_down`): at
@@ -733,13 +741,15 @@ class Cell:
         footprint (`seen`: the world z of each surface there higher than the target) by
         `slow_distance`, feeling past each of those heights, until the wrist feels the support.
         No support, or one met twice too high, is a `set_down` outcome with the box still in
-        the hand, lifted back over the bin (the episode may plan it elsewhere): never a blind release."""
+        the hand, lifted back over the bin (the episode may plan it elsewhere): never a blind release.
+        `region` "staging": the same set-down onto a slot of the shelf (no walls there)."""
         t0, mc = self.data.time, self.config.motion
         box = self.suction.held
         if box is None:
             return PlaceOutcome(False, None, "not_holding", "no box in the hand")
         target = np.asarray(target, dtype=float)
-        self._check_target(target, yaw, grasp)
+        if region == "packing":
+            self._check_target(target, yaw, grasp)
         _, rot = self.tcp_pose()
         current_yaw = float(np.arctan2(rot[1, 0], rot[0, 0]))
         tool_yaw = yaw - grasp.yaw
@@ -747,16 +757,17 @@ class Cell:
         reach = TcpPose(target, tool_yaw).rotation() @ grasp.offset  # TCP -> the box's bottom centre, world
         levels = sorted({float(z) for z in seen if z > target[2]}, reverse=True)
         slow_z = (levels[0] if levels else float(target[2])) + mc.slow_distance
-        rim = TcpPose(np.array([*target[:2], max(slow_z, rim_z(self.config, "packing") + mc.clearance)]) - reach, tool_yaw)
+        rim = TcpPose(np.array([*target[:2], max(slow_z, rim_z(self.config, region) + mc.clearance)]) - reach, tool_yaw)
         # the box's bottom `clearance` over the rim, from its measured height below the cup
-        above = TcpPose(np.array([rim.pos[0], rim.pos[1], transfer_height(self.config, "packing", 0.0, grasp.height)]), tool_yaw)
+        above = TcpPose(np.array([rim.pos[0], rim.pos[1], transfer_height(self.config, region, swing_top(self.config, region),
+                                                                          grasp.height)]), tool_yaw)
         mon, set_down = _Monitor(), {}
-        unreachable = self._transfer(above, "packing", monitor=mon) or self._line(above, rim, mc.max_tcp_speed, monitor=mon)
+        unreachable = self._transfer(above, region, monitor=mon) or self._line(above, rim, mc.max_tcp_speed, monitor=mon)
         entered = unreachable is None  # the box is in the packing bin, over its target
         failure: tuple[str, str] | None = None if entered else ("ik", unreachable)
         if entered and not mon.dropped:
             self._wait_in_position(rim, mon)
-            failure = self._set_down(target, yaw, grasp, reach, tool_yaw, slow_z, levels, mon, set_down)
+            failure = self._set_down(target, yaw, grasp, reach, tool_yaw, slow_z, levels, mon, set_down, region)
         if not failure and not mon.dropped:
             self._hold(mc.in_position_dwell, mon)
         # still in the cup: straight back up over the bin, from where another placement can start
@@ -784,7 +795,8 @@ class Cell:
         return self._place_outcome(box, kind is None, kind, detail, mon, rest, t0, set_down)
 
     def _set_down(self, target: np.ndarray, yaw: float, grasp: Grasp, reach: np.ndarray, tool_yaw: float,
-                  slow_z: float, levels: list[float], mon: _Monitor, log: dict[str, Any]) -> tuple[str, str] | None:
+                  slow_z: float, levels: list[float], mon: _Monitor, log: dict[str, Any],
+                  region: str = "packing") -> tuple[str, str] | None:
         """Lower the held box from where the arm stands (over `target`) until the wrist feels
         it touch: its bottom (from the encoders and the measured grasp, `reach`) then within
         `set_down_tolerance` over the plan, or lower (the map read the support too high), is on
@@ -793,7 +805,8 @@ class Cell:
         down once more, slowly from there. (failure kind, detail) for no support down to `set_down_search` below
         the plan (or the bin's floor) and for a second touch too high; `log` gets what happened."""
         mc = self.config.motion
-        lowest = max(target[2] - mc.set_down_search, self.packing_bin_frame().origin[2] - mc.slow_distance)
+        floor = self.packing_bin_frame().origin[2] if region == "packing" else rim_z(self.config, region)
+        lowest = max(target[2] - mc.set_down_search, floor - mc.slow_distance)
         aim = np.array(target, dtype=float)
         for attempt in range(2):
             felt, touched = self._guard(mon, any_direction=True), []
@@ -830,7 +843,8 @@ class Cell:
             levels = sorted({*levels, float(target[2]) + high}, reverse=True)  # something stands there: feel past it again
             slow_z = max(slow_z, levels[0] + mc.slow_distance)
             failure = self._line(self._current_pose(), up, mc.approach_speed, monitor=mon)
-            aim = self.off_the_walls(aim + [*(mc.set_down_shift * away), 0.0], yaw, grasp)
+            aim = aim + [*(mc.set_down_shift * away), 0.0]
+            aim = self.off_the_walls(aim, yaw, grasp) if region == "packing" else aim
             moved = TcpPose(np.array([*(aim[:2] - reach[:2]), up.pos[2]]), tool_yaw)
             failure = failure or self._line(up, moved, mc.approach_speed, monitor=mon)
             if failure or mon.dropped:
@@ -1027,9 +1041,17 @@ def packing_bin_frame(config: CellConfig) -> BinFrame:
 
 
 def rim_z(config: CellConfig, name: str) -> float:
-    """World z of the rim of bin `name` ("source" or "packing")."""
+    """World z of the rim of bin `name` ("source" or "packing"); of the staging shelf, its top."""
+    if name == "staging":
+        return config.staging.height
     b = getattr(config.bins, name)
     return config.bins.table_height + b.floor_thickness + b.inner_size[2]
+
+
+def swing_top(config: CellConfig, region: str) -> float:
+    """World z a box carried to `region` keeps clear of besides that region's own rim: none for
+    a bin; for the shelf beside the bins, their rims (the arm swings a box over them on its way)."""
+    return max(rim_z(config, "source"), rim_z(config, "packing")) if region == "staging" else 0.0
 
 
 def transfer_height(config: CellConfig, region: str, top: float, hanging: float) -> float:
@@ -1045,11 +1067,14 @@ def station_height(config: CellConfig, hanging: float) -> float:
 
 
 def _regions(config: CellConfig) -> dict[str, np.ndarray]:
-    return {
+    regions = {
         "source": np.array(config.bins.source.center_xy),
         "packing": np.array(config.bins.packing.center_xy),
         "station": np.array(config.cameras.station.pos[:2]),
     }
+    if config.staging.slots:
+        regions["staging"] = np.array(config.staging.center_xy)
+    return regions
 
 
 def arm_ik(config: CellConfig) -> ArmIK:
@@ -1074,7 +1099,9 @@ def region_seeds(ik: ArmIK, config: CellConfig, catalog: Catalog) -> dict[str, n
     needs = {"source": (transfer_height(config, "source", 0.0, catalog.max_edge), f"lift {unmeasured} out of the source bin"),
              "packing": (transfer_height(config, "packing", 0.0, tallest),
                          f"carry {tall_box}, standing {1000 * tallest:g} mm tall in the cup, over the packing bin"),
-             "station": (station_height(config, catalog.max_edge), f"hold {unmeasured} over the station camera")}
+             "station": (station_height(config, catalog.max_edge), f"hold {unmeasured} over the station camera"),
+             "staging": (transfer_height(config, "staging", swing_top(config, "staging"), tallest),
+                         f"carry {tall_box}, standing {1000 * tallest:g} mm tall in the cup, to the staging shelf")}
     home, base = np.array(config.robot.home_qpos, dtype=float), np.array(config.robot.base_pos[:2], dtype=float)
     seeds = {}
     for region, xy in _regions(config).items():
@@ -1091,6 +1118,12 @@ def region_seeds(ik: ArmIK, config: CellConfig, catalog: Catalog) -> dict[str, n
             if isinstance(q, IKFailure):
                 raise InputError(f"catalog {catalog.name}: packing bin placement unreachable for the robot, "
                                  f"{what} at a corner: {q.message()}")
+    for slot in range(config.staging.slots):  # the lowest box set down on each slot of the shelf
+        xy = config.staging.slot_xy(slot)
+        q = ik.solve(TcpPose(np.array([xy[0], xy[1], config.staging.height + lowest]), 0.0), seeds["staging"], seeds["staging"])
+        if isinstance(q, IKFailure):
+            raise InputError(f"catalog {catalog.name}: staging slot {slot} unreachable for the robot, "
+                             f"{low_box} on the shelf: {q.message()}")
     return seeds
 
 

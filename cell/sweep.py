@@ -43,6 +43,7 @@ class Job:
     episode: int  # index within its (buffer, noise) group; seed = base seed + episode
     config: EpisodeConfig
     key: str
+    cell: Any = None  # the job's own cell config where an axis of the sweep changes it (staging); None: the sweep's
 
 
 def _plain(obj: Any) -> Any:
@@ -74,23 +75,29 @@ def made_by_files(cell_config: Any, cfg: EpisodeConfig) -> dict[str, Any]:
 
 def grid_jobs(
     cell_config: Any, base: EpisodeConfig, buffers: Sequence[float | str], noises: Sequence[str],
-    episodes: int, policies: Sequence[str] = (),
+    episodes: int, policies: Sequence[str] = (), stagings: Sequence[int] = (),
 ) -> list[Job]:
-    """Policies x buffers (cm, or `adaptive`) x noises x `episodes` seeds; every cell of the grid
-    gets the same seeds (`policies` empty: the base config's policy alone)."""
+    """Policies x staging shelves (slots) x buffers (cm, or `adaptive`) x noises x `episodes` seeds;
+    every cell of the grid gets the same seeds (`policies` empty: the base config's policy alone;
+    `stagings` empty: the cell config's own shelf)."""
+    from cell.config import with_staging  # the cell's config module: not for a stand-in cell
+
     jobs = []
     for policy in policies or (base.policy,):
-        for noise in noises:
-            for buffer in buffers:
-                for i in range(episodes):
-                    cfg = dataclasses.replace(with_buffer(base, buffer), policy=policy, noise=noise,
-                                              seed=base.seed + i)
-                    jobs.append(Job(i, cfg, episode_key(cell_config, cfg)))
+        for slots in stagings or (None,):
+            cell = None if slots is None else with_staging(cell_config, slots)
+            for noise in noises:
+                for buffer in buffers:
+                    for i in range(episodes):
+                        cfg = dataclasses.replace(with_buffer(base, buffer), policy=policy, noise=noise,
+                                                  seed=base.seed + i)
+                        jobs.append(Job(i, cfg, episode_key(cell_config if cell is None else cell, cfg), cell))
     return jobs
 
 
 def attempt(episode_fn: EpisodeFn, cell_config: Any, job: Job) -> dict[str, Any]:
     """Run one job; a crash becomes a failed record carrying the error, never a lost episode."""
+    cell_config = cell_config if job.cell is None else job.cell
     try:
         record = episode_fn(cell_config, job.config)
         record.episode, record.key = job.episode, job.key

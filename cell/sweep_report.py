@@ -48,11 +48,17 @@ def _mean(values: Sequence[float]) -> float:
     return float(np.mean(values)) if len(values) else math.nan
 
 
-def group_of(record: dict[str, Any]) -> tuple[str, str, str]:
+def staging_slots(record: dict[str, Any]) -> int:
+    """The slots of the episode's staging shelf (0: none, also in records before the shelf)."""
+    return (record.get("staging") or {}).get("slots", 0)
+
+
+def group_of(record: dict[str, Any]) -> tuple[str, str, str, int]:
     """The sweep row an episode belongs to: (policy, `+mcK,M,D` where it deliberated; noise;
-    buffer label: `0.7` or `adaptive`)."""
+    buffer label: `0.7` or `adaptive`; staging slots)."""
     policy = record["policy"] + (f"+mc{record['deliberate']}" if record.get("deliberate") else "")
-    return policy, record["noise"], buffer_label(record["buffer_cm"], record.get("buffer_mode", "per_side"))
+    return (policy, record["noise"], buffer_label(record["buffer_cm"], record.get("buffer_mode", "per_side")),
+            staging_slots(record))
 
 
 def buffer_order(label: str) -> tuple[bool, float]:
@@ -74,13 +80,19 @@ def commits_measured(records: Sequence[dict[str, Any]]) -> str:
     return "/".join(sorted({short_label(r.get("commit")) for r in records}))
 
 
+def row_order(policy: str, noise: str, buffer: str, staging: int) -> tuple[Any, ...]:
+    return policy, noise, staging, buffer_order(buffer)
+
+
 def sweep_rows(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
-    """One row per (policy, noise, buffer), sorted in that order."""
-    groups: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
+    """One row per (policy, noise, staging slots, buffer), sorted in that order; with a staging
+    shelf in any record, each row says its slots and what the shelf cost and gained against the
+    row without one (`staging_costs`)."""
+    groups: dict[tuple[str, str, str, int], list[dict[str, Any]]] = {}
     for r in records:
         groups.setdefault(group_of(r), []).append(r)
     rows = []
-    for (policy, noise, buffer), rs in sorted(groups.items(), key=lambda kv: (*kv[0][:2], buffer_order(kv[0][2]))):
+    for (policy, noise, buffer, _), rs in sorted(groups.items(), key=lambda kv: row_order(*kv[0])):
         n = len(rs)
         ok = [r for r in rs if r["success"]]
         failed = n - len(ok)
@@ -113,7 +125,26 @@ def sweep_rows(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
         for kind in FAILURE_KINDS:
             row[f"failures_{kind}"] = sum(1 for r in rs for f in r["failures"] if f["kind"] == kind)
         rows.append(row)
+    if any(r.get("staging") for r in records):
+        staging_costs(rows, groups)
     return rows
+
+
+def staging_costs(rows: list[dict[str, Any]], groups: dict[tuple[str, str, str, int], list[dict[str, Any]]]) -> None:
+    """Each row's staging slots, its staging moves and their simulated seconds per packed box,
+    and against the row of the same policy, noise and buffer without a shelf: the points of
+    utilization (successful episodes) it gained and the seconds per packed box it cost."""
+    for row, (key, rs) in zip(rows, sorted(groups.items(), key=lambda kv: row_order(*kv[0]))):
+        placed = sum(r["items_packed"] for r in rs)
+        shelves = [r.get("staging") or {} for r in rs]
+        row["staging"] = key[3]
+        row["staging_moves_per_box"] = sum(len(st.get("moves", [])) for st in shelves) / placed if placed else math.nan
+        row["staging_s_per_box"] = sum(st.get("s", 0.0) for st in shelves) / placed if placed else math.nan
+    base = {(r["policy"], r["noise"], r["buffer"]): r for r in rows if r["staging"] == 0}
+    for row in rows:
+        k0 = base.get((row["policy"], row["noise"], row["buffer"]))
+        row["utilization_gain_pts"] = math.nan if k0 is None else 100 * (row["utilization_success_mean"] - k0["utilization_success_mean"])
+        row["cycle_s_cost_per_box"] = math.nan if k0 is None else row["cycle_s"] - k0["cycle_s"]
 
 
 def execution_metrics(records: Sequence[dict[str, Any]]) -> dict[str, float]:
@@ -148,7 +179,7 @@ def write_csv(rows: Sequence[dict[str, Any]], path: str | Path) -> None:
 
 def write_plot(rows: Sequence[dict[str, Any]], path: str | Path) -> None:
     """Left: utilization of successful episodes; right: failure rate; one line per noise
-    profile (and policy, where the sweep has several)."""
+    profile (and policy, where the sweep has several; and staging shelf, where it has one)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -156,11 +187,11 @@ def write_plot(rows: Sequence[dict[str, Any]], path: str | Path) -> None:
 
     fig, (ax_u, ax_f) = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
     policies = sorted({r["policy"] for r in rows})
-    for policy, noise in sorted({(r["policy"], r["noise"]) for r in rows}):
-        mine = [r for r in rows if (r["policy"], r["noise"]) == (policy, noise)]
+    for policy, noise, staging in sorted({(r["policy"], r["noise"], r.get("staging")) for r in rows}, key=str):
+        mine = [r for r in rows if (r["policy"], r["noise"], r.get("staging")) == (policy, noise, staging)]
         rs = sorted((r for r in mine if r["buffer"] != ADAPTIVE), key=lambda r: r["buffer_cm"])
         b = [r["buffer_cm"] for r in rs]
-        label = noise if len(policies) == 1 else f"{policy}, {noise}"
+        label = (noise if len(policies) == 1 else f"{policy}, {noise}") + ("" if staging is None else f", staging {staging}")
         line, = ax_u.plot(b, [100 * r["utilization_success_mean"] for r in rs], "o-", label=label)
         ax_u.fill_between(b, [100 * r["utilization_success_ci_lo"] for r in rs],
                           [100 * r["utilization_success_ci_hi"] for r in rs], color=line.get_color(), alpha=0.2)
@@ -237,7 +268,7 @@ def _count_labels(labels: list[str]) -> str:
 
 def markdown_table(rows: Sequence[dict[str, Any]], records: Sequence[dict[str, Any]]) -> str:
     """The README's sweep table: one line per row of `sweep_rows(records)`."""
-    ends: dict[tuple[str, str, str], dict[str, list[str]]] = {}
+    ends: dict[tuple[str, str, str, int], dict[str, list[str]]] = {}
     for r in records:
         end = episode_end(r)
         if end is not None:
@@ -246,28 +277,34 @@ def markdown_table(rows: Sequence[dict[str, Any]], records: Sequence[dict[str, A
     def pct(v: float) -> str:
         return "-" if math.isnan(v) else f"{100 * v:.1f}%"
 
+    shelf = any("staging" in row for row in rows)
     lines = [
-        "| policy | noise | buffer (cm) | successes | utilization, successful (95% CI) | all episodes | items "
+        "| policy | noise | buffer (cm) |" + (" staging slots |" if shelf else "") + " successes | utilization, successful (95% CI) | all episodes | items "
         "| episodes ended by a placement failure (its first kind) | pick-side ends | placement error mm mean / max "
         "| plans rejected | physics warnings | planned cells, successful | false no-fit | collapsed / dangerous % "
-        "| cycle s |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| cycle s |" + (" staging s per box | utilization gain (points) | cycle s cost per box |" if shelf else ""),
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|" + ("---|---|---|---|" if shelf else ""),
     ]
-    for row in sorted(rows, key=lambda r: (r["policy"], r["noise"] != "nominal", r["noise"], buffer_order(r["buffer"]))):
-        side = ends.get((row["policy"], row["noise"], row["buffer"]), {})
+    for row in sorted(rows, key=lambda r: (r["policy"], r["noise"] != "nominal", r["noise"], r.get("staging", 0),
+                                           buffer_order(r["buffer"]))):
+        side = ends.get((row["policy"], row["noise"], row["buffer"], row.get("staging", 0)), {})
         placement = side.get(PLACEMENT, [])
         ci = row["utilization_success_ci_lo"], row["utilization_success_ci_hi"]
         uti = pct(row["utilization_success_mean"])
         if not math.isnan(ci[0]):
             uti += f" ({100 * ci[0]:.1f}-{100 * ci[1]:.1f})"
+        staged = "" if not shelf else f" {row['staging']} |"
+        costs = "" if not shelf else (f" {_num(row['staging_s_per_box'], '.1f')} | {_num(row['utilization_gain_pts'], '+.1f')} "
+                                      f"| {_num(row['cycle_s_cost_per_box'], '+.1f')} |")
         lines.append(
-            f"| {row['policy']} | {row['noise']} | {row['buffer']} | {row['successes']}/{row['episodes']} | {uti} "
+            f"| {row['policy']} | {row['noise']} | {row['buffer']} |{staged} {row['successes']}/{row['episodes']} | {uti} "
             f"| {pct(row['utilization_mean'])} | {row['items_packed_mean']:.1f} "
             f"| {len(placement)}{f' ({_count_labels(placement)})' if placement else ''} "
             f"| {_count_labels(side.get(PICK_SIDE, [])) or 0} "
             f"| {row['placement_error_mm_mean']:.2f} / {row['placement_error_mm_max']:.1f} | {row['plans_rejected']} "
             f"| {row['physics_warnings']} | {pct(row['planned_utilization_success_mean'])} | {row['false_no_fit']} "
             f"| {_num(row['collapsed_pct'], '.1f')} / {_num(row['dangerous_ops_pct'], '.1f')} | {_num(row['cycle_s'], '.1f')} |"
+            + costs
         )
     return "\n".join(lines) + "\n"
 

@@ -44,16 +44,25 @@ class GOPTPolicy:
         self.checkpoint_sha256 = checkpoint_sha256  # of the weights file it was loaded from
         self.inference = frozen_trace(self.net)
 
-    def logits(self, obs: Observation) -> torch.Tensor:
-        """(2, n) masked logits over the observation's n valid EMSs."""
+    def evaluate(self, obs: Observation) -> tuple[torch.Tensor, float]:
+        """(2, n) masked logits over the observation's n valid EMSs, and the critic's value."""
         n = max(int(obs.n_ems), 1)
         ems_scale, item_scale = normalization_scales(obs.bin_size, self.normalization)
         ems = torch.from_numpy(np.multiply(obs.ems_raw[:n], ems_scale, dtype=np.float32))[None]
         item = torch.from_numpy(np.multiply(item_rows(obs.item_dims), item_scale, dtype=np.float32))[None]
         ems_mask = torch.from_numpy(np.ascontiguousarray(obs.ems_mask[:n]))[None]
         action_mask = torch.from_numpy(np.ascontiguousarray(obs.action_mask[:, :n]))[None]
-        logits, _ = self.infer(ems, ems_mask, item, action_mask)
-        return logits[0]
+        logits, value = self.infer(ems, ems_mask, item, action_mask)
+        return logits[0], float(value.reshape(-1)[0])
+
+    def logits(self, obs: Observation) -> torch.Tensor:
+        """(2, n) masked logits over the observation's n valid EMSs."""
+        return self.evaluate(obs)[0]
+
+    def score(self, obs: Observation) -> float:
+        """How good this bin is with this item to place, by the critic (the return it expects
+        from here): what a staging cell compares its candidate boxes by (cell/staging.py)."""
+        return self.evaluate(obs)[1]
 
     def infer(self, *batch: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(logits, value) of a batch on one thread, as the robot loop decides (torch's pool

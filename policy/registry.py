@@ -15,6 +15,7 @@ an exception from `select`) into an InputError too.
 from __future__ import annotations
 
 import importlib
+import math
 import operator
 import os
 import sys
@@ -120,6 +121,20 @@ class PluginPolicy:
         except Exception as exc:  # noqa: BLE001 - the user's code: one line, not a traceback
             raise InputError(f"policy {self.spec}: select raised {_first_line(exc)}") from None
         return check_action(obs, action, self.spec)
+
+    def scores(self) -> bool:
+        """Whether the plug-in scores states too (`score(obs) -> float`): a staging cell then
+        chooses its next box by that score (cell/staging.py)."""
+        return callable(getattr(self.inner, "score", None))
+
+    def score(self, obs: Observation) -> float:
+        try:
+            value = self.inner.score(obs)
+        except Exception as exc:  # noqa: BLE001 - the user's code: one line, not a traceback
+            raise InputError(f"policy {self.spec}: score raised {_first_line(exc)}") from None
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise InputError(f"policy {self.spec}: score returned {value!r}, not a finite number")
+        return float(value)
 
 
 def _import_plugin_module(spec: str, module: str):

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from cell.cli import seed_arg
-from cell.config import CellConfig, preset_names
+from cell.config import CellConfig, preset_names, with_staging
 from cell.episode_config import ADAPTIVE, FIXED_BUFFER_MODES, MAX_ITEMS_CAP, EpisodeConfig, with_buffer
 from cell.scene.catalog import catalog_names
 from cell.records import check_out_dir
@@ -79,6 +79,10 @@ def add_episode_arguments(parser: argparse.ArgumentParser, grid: bool = False) -
                             help="buffer around each box, cm, or adaptive: per side from the cell's error estimate "
                                  "(default 0.7)")
         parser.add_argument("--noise", help="sensing noise profile: none, nominal (default) or high")
+        parser.add_argument("--staging", type=int, metavar="K",
+                            help="slots of the staging shelf: a box that fits nowhere is set aside there and the "
+                                 "next decision chooses among the box in hand and the staged ones (default: the "
+                                 "config's [staging] slots, 0: no shelf)")
     parser.add_argument("--json", action="store_true", help="print the result as one JSON line at the end")
 
 
@@ -118,6 +122,9 @@ def load_cell_config(args: argparse.Namespace) -> CellConfig:
     catalog = getattr(args, "catalog", None)
     if catalog is not None:  # the pile's catalog checked against this cell's bin and cup
         config = dataclasses.replace(config, pile=dataclasses.replace(config.pile, catalog=catalog))
+    staging = getattr(args, "staging", None)
+    if isinstance(staging, int):  # run's one shelf (sweep's list of them is its axis, cell.sweep.grid_jobs)
+        config = with_staging(config, staging)
     calibration = getattr(args, "calibration", None)
     if calibration is not None:  # read and checked here (ClearanceConfig): a bad file is one line, exit 2
         config = dataclasses.replace(config, clearance=dataclasses.replace(config.clearance, calibration=calibration))

@@ -27,6 +27,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--noise", default="nominal", metavar="N1,N2,...", help="noise profiles (default nominal)")
     parser.add_argument("--policies", metavar="P1,P2,...",
                         help="packing policies, each on the same seeds (default: the config's, gopt)")
+    parser.add_argument("--staging", metavar="K1,K2,...",
+                        help="staging shelves to sweep, in slots, e.g. 0,1,3 (default: the config's [staging] slots)")
     parser.add_argument("--episodes", type=episodes_arg, required=True, help="seeded episodes per buffer x noise")
     parser.add_argument("--workers", type=count_arg(MAX_EPISODES), default=os.cpu_count() or 1,
                         help="parallel episodes (default: cores)")
@@ -52,6 +54,17 @@ def parse_buffers(text: str) -> list[float | str]:
     if any(isinstance(v, float) and not math.isfinite(v) for v in values):
         raise InputError(f"--buffers must be finite numbers, got {text!r}")
     return values
+
+
+def parse_slots(text: str) -> list[int]:
+    """`--staging 0,1,3`: distinct whole numbers of slots (each checked by StagingConfig)."""
+    try:
+        slots = [int(p) for p in text.split(",") if p.strip()]
+    except ValueError:
+        raise InputError(f"--staging must be whole numbers of slots separated by commas, got {text!r}") from None
+    if not slots or len(set(slots)) != len(slots):
+        raise InputError(f"--staging needs distinct numbers of slots separated by commas, got {text!r}")
+    return slots
 
 
 def parse_names(text: str, flag: str) -> list[str]:
@@ -89,7 +102,12 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("--ray-address needs --backend ray")
     cell_config = load_cell_config(args)
     base = episode_config(args, cell_config)
-    jobs = grid_jobs(cell_config, base, buffers, noises, args.episodes, policies)  # checks every buffer
+    stagings = parse_slots(args.staging) if args.staging is not None else []
+    jobs = grid_jobs(cell_config, base, buffers, noises, args.episodes, policies, stagings)  # checks every buffer and shelf
+    from cell.sim import check_reach  # MuJoCo: only once the flags are checked
+
+    for cell in {job.cell.staging.slots: job.cell for job in jobs if job.cell is not None}.values():
+        check_reach(cell)  # each shelf's slots within the arm's reach: one line, exit 2
     for policy in policies or [base.policy]:
         for noise in noises:
             check_episode_inputs(dataclasses.replace(base, noise=noise, policy=policy))
@@ -104,7 +122,8 @@ def run(args: argparse.Namespace) -> int:
     text = sys.stderr if args.json else sys.stdout
     for row in rows:
         uti = row["utilization_success_mean"]
-        print(f"{row['policy']:8s} noise {row['noise']:8s} buffer {row['buffer']:>8s}: {row['episodes']} episodes, "
+        shelf = f" staging {row['staging']}" if "staging" in row else ""
+        print(f"{row['policy']:8s} noise {row['noise']:8s} buffer {row['buffer']:>8s}{shelf}: {row['episodes']} episodes, "
               f"success {100 * row['success_rate']:5.1f}%, utilization of successful "
               f"{'-' if math.isnan(uti) else f'{100 * uti:.1f}%'}", file=text)
     print(f"wrote {out}/episodes.jsonl, sweep.csv, sweep.png, sweep.md", file=text)

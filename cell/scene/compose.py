@@ -130,6 +130,27 @@ def _add_bin(arena: mjcf.RootElement, name: str, b: BinConfig, table_height: flo
     return [f"{name}/{g}" for g in geoms]
 
 
+def _add_shelf(arena: mjcf.RootElement, config: CellConfig) -> None:
+    """The staging shelf (`[staging]`): a table, a painted outline per slot. Static, like the
+    bins' tables: boxes set on it collide with it and the arm's IK keeps clear of it."""
+    st = config.staging
+    part = mjcf.from_path(str(ASSETS_DIR / "shelf.xml"))
+    part.model = "shelf"
+    top = part.find("geom", "top")
+    top.size = (st.depth / 2, st.slots * st.slot_pitch / 2, st.height / 2)
+    top.pos = (0.0, 0.0, st.height / 2)
+    paint = part.find("material", "slot_paint")
+    for slot in range(st.slots):  # 1 cm wide lines just above the top, where each slot's box goes
+        y = st.slot_xy(slot)[1] - st.center_xy[1]
+        half = (st.slot_pitch - 0.03) / 2
+        for name, pos, size in (("x", (0.0, y - half, 0), (half, 0.005, 1e-4)), ("X", (0.0, y + half, 0), (half, 0.005, 1e-4)),
+                                ("y", (-half, y, 0), (0.005, half, 1e-4)), ("Y", (half, y, 0), (0.005, half, 1e-4))):
+            part.worldbody.add("geom", name=f"slot{slot}_{name}", type="box", contype=0, conaffinity=0, group=2,
+                               density=0, size=size, pos=(pos[0], pos[1], st.height + 1e-4), material=paint)
+    frame = arena.attach(part)
+    frame.pos = (st.center_xy[0], st.center_xy[1], 0.0)
+
+
 def _add_box(arena: mjcf.RootElement, i: int, box: BoxSpec, config: CellConfig, looks: mjcf.RootElement) -> None:
     phys = config.physics
     half = box.half_size
@@ -211,6 +232,8 @@ def compose(config: CellConfig, boxes: Sequence[BoxSpec] | None) -> tuple[mjcf.R
     packing_geoms = _add_bin(arena, "packing_bin", config.bins.packing, tb)
     source_geoms = _add_bin(arena, "source_bin", config.bins.source, tb)
     cameras = _add_cameras(arena, config)
+    if config.staging.slots:  # no shelf at all without slots: the scene of every figure before it
+        _add_shelf(arena, config)
 
     box_names: list[str] = []
     weld_names: list[str] = []
