@@ -87,7 +87,7 @@ class EpisodeConfig:
     # something above its plan twice: at 0 cm a neighbour placed 1-2 mm into the slot; or the
     # way down was out of reach) brings the box back up; the policy then places it elsewhere,
     # its choices at the corners tried masked, at most this many times
-    place_replans: int = within(2, "[0, 10]")
+    place_replans: int = within(3, "[0, 10]")
 
     def __post_init__(self) -> None:
         """InputError for values no experiment means."""

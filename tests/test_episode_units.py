@@ -152,7 +152,7 @@ def test_a_slot_out_of_reach_or_found_taken_is_planned_elsewhere_then_the_box_is
     from perception.measure import BoxMeasurement
 
     ep = Episode(CellConfig(pile=PileConfig(min_boxes=1, fill_ratio=0.0)),
-                 EpisodeConfig(policy="bestfit", noise="none", place_replans=2))
+                 EpisodeConfig(policy="bestfit", noise="none", place_replans=3))
     m = BoxMeasurement(True, "", length=0.10, width=0.08, height=0.05, offset=np.zeros(2))
     ep.cell.suction.held = 0  # the cup holds box 0
     ep.pick_and_measure = lambda: (0, m, "")
