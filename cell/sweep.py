@@ -77,14 +77,17 @@ def grid_jobs(
     episodes: int, policies: Sequence[str] = (),
 ) -> list[Job]:
     """Policies x buffers (cm, or `adaptive`) x noises x `episodes` seeds; every cell of the grid
-    gets the same seeds (`policies` empty: the base config's policy alone)."""
+    gets the same seeds (`policies` empty: the base config's policy alone); checkpoint `auto` is
+    chosen for each policy and buffer (`cell.item_stream.resolve_checkpoint`)."""
+    from cell.item_stream import resolve_checkpoint
+
     jobs = []
     for policy in policies or (base.policy,):
         for noise in noises:
             for buffer in buffers:
+                chosen = resolve_checkpoint(cell_config, dataclasses.replace(with_buffer(base, buffer), policy=policy))
                 for i in range(episodes):
-                    cfg = dataclasses.replace(with_buffer(base, buffer), policy=policy, noise=noise,
-                                              seed=base.seed + i)
+                    cfg = dataclasses.replace(chosen, noise=noise, seed=base.seed + i)
                     jobs.append(Job(i, cfg, episode_key(cell_config, cfg)))
     return jobs
 

@@ -106,15 +106,25 @@ def save_policy(path: Path, net: GOPTNetwork, info: dict) -> None:
     atomic_write_text(path.with_suffix(".json"), json.dumps(meta, indent=2, sort_keys=True) + "\n")
 
 
-def load_policy_checkpoint(path: str | Path) -> tuple[GOPTNetwork, dict]:
-    """The network (eval mode) and the JSON record of a policy checkpoint."""
+def policy_record(path: str | Path) -> dict:
+    """The JSON record beside a policy checkpoint (network config, environment, what trained it),
+    read without the weights."""
     path = Path(path)
     if path.suffix != ".safetensors":
         raise InputError(f"checkpoint must be a .safetensors file, got {path}")
-    tensors = _read_tensors(path)
+    if not path.is_file():
+        raise InputError(f"checkpoint not found: {path}")
     meta = _read_json(path.with_suffix(".json"))
     if meta.get("format") != POLICY_FORMAT:
         raise InputError(f"checkpoint config {path.with_suffix('.json')} has format {meta.get('format')!r}, expected {POLICY_FORMAT!r}")
+    return meta
+
+
+def load_policy_checkpoint(path: str | Path) -> tuple[GOPTNetwork, dict]:
+    """The network (eval mode) and the JSON record of a policy checkpoint."""
+    path = Path(path)
+    meta = policy_record(path)
+    tensors = _read_tensors(path)
     net = build_network(meta.get("network"), path)
     load_weights(net, tensors, path)
     return net.eval(), meta
@@ -123,9 +133,11 @@ def load_policy_checkpoint(path: str | Path) -> tuple[GOPTNetwork, dict]:
 # ----------------------------------------------------------------------------- training state
 
 
-def save_train_state(path: Path, trainer, extra: dict) -> None:
-    """Everything `PPOTrainer` needs to continue bit-exactly, in one safetensors file."""
+def save_train_state(path: Path, trainer, extra: dict, arrays: dict[str, np.ndarray] | None = None) -> None:
+    """Everything `PPOTrainer` needs to continue bit-exactly, in one safetensors file; `extra`
+    (JSON) and `arrays` (tensors named `run.NAME`) are the caller's."""
     tensors: dict[str, torch.Tensor] = {f"net.{k}": v.detach().cpu().contiguous() for k, v in trainer.net.state_dict().items()}
+    tensors.update({f"run.{k}": torch.from_numpy(np.ascontiguousarray(v)) for k, v in (arrays or {}).items()})
     opt = trainer.optimizer.state_dict()
     for idx, st in opt["state"].items():
         for key, value in st.items():

@@ -68,7 +68,8 @@ def positive_scale(s, what: str) -> int:
 
 @dataclass(frozen=True)
 class Dataset:
-    """Validated test instances: every item fits `bin_size`."""
+    """Validated test instances: every item fits `bin_size`. Built in memory (the cell's seeded
+    piles, `cell.item_stream`), a sequence shorter than `len` ends in rows of zeros."""
 
     bin_size: tuple[int, int, int]
     items: np.ndarray  # (n, len, 3) int32

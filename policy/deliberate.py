@@ -12,7 +12,7 @@ go to the higher logit, so K = 1 is the greedy policy itself.
 
 Future items come from a sampler (`ItemSampler`: `sampler(rng, shape) -> (*shape, 3)` int
 sizes), by default uniform over the RS types {1..5}^3 scaled to the bin (what the
-checkpoint was trained on); `ItemTypeSampler(types, probabilities)` takes any list of
+checkpoint was trained on); `policy.items.ItemTypeSampler(types, probabilities)` takes any list of
 types, e.g. a dataset's `item_types` or the cell's catalog (`cell.planning.futures`).
 Nothing reads the instance's true future items: the policy sees one `Observation`. Its
 futures are drawn by its own numpy Generator seeded with (seed, a hash of the bin, the
@@ -41,6 +41,7 @@ from numba import njit
 from policy.ems import ems_and_mask
 from policy.env import default_item_types
 from policy.errors import InputError
+from policy.items import ItemTypeSampler
 from policy.observation import N_EMS, Observation, decode_action, normalization_scales, reindex_action
 from policy.packing import place
 
@@ -73,27 +74,6 @@ PAD_MULTIPLE = 8  # a batch is padded to a multiple of this many EMSs (few matri
 
 class ItemSampler(Protocol):
     def __call__(self, rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray: ...
-
-
-class ItemTypeSampler:
-    """Items drawn from a list of types (T, 3): uniformly, or with `probabilities` (T,)."""
-
-    def __init__(self, item_types, probabilities=None):
-        types = np.asarray(item_types, np.int32).reshape(-1, 3)
-        if len(types) == 0 or types.min() <= 0:
-            raise InputError("an item sampler needs at least one item type of positive sizes")
-        self.item_types = types
-        self.probabilities = None
-        if probabilities is not None:
-            p = np.asarray(probabilities, np.float64).reshape(-1)
-            if p.shape != (len(types),) or not np.all(np.isfinite(p)) or p.min() < 0 or p.sum() <= 0:
-                raise InputError(f"item probabilities must be {len(types)} non-negative numbers, not all 0")
-            self.probabilities = p / p.sum()
-
-    def __call__(self, rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
-        if self.probabilities is None:
-            return self.item_types[rng.integers(0, len(self.item_types), size=shape)]
-        return self.item_types[rng.choice(len(self.item_types), size=shape, p=self.probabilities)]
 
 
 @functools.lru_cache(maxsize=8)

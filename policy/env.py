@@ -17,6 +17,7 @@ from numba import njit
 from policy.dataset import check_items_fit, rs_item_types
 from policy.ems import ems_and_mask
 from policy.errors import InputError
+from policy.items import ItemTypeSampler
 from policy.observation import (
     N_EMS,
     Normalization,
@@ -144,8 +145,9 @@ class BatchedPackingEnv:
     is the new episode's first state. info: "episode_utilization" (B,) float32 (NaN where
     not done), "episode_items" (B,) int32 (-1 where not done). An infeasible action raises
     ValueError. With `sequences` (n, len, 3) each new episode takes the next sequence in
-    order (env b starts with sequence b); otherwise items are drawn uniformly from
-    `item_types` with a numpy Generator seeded by `seed`. `get_state()` / `set_state()`
+    order (env b starts with sequence b; a row of zeros ends a shorter sequence); otherwise
+    items are drawn from `item_types`, uniformly or with `item_probs`
+    (`policy.items.ItemTypeSampler`), with a numpy Generator seeded by `seed`. `get_state()` / `set_state()`
     snapshot and restore the whole state (checkpoints resume bit-exactly from it);
     `observation()` is the current obs again.
     """
@@ -159,15 +161,16 @@ class BatchedPackingEnv:
         seed: int = 0,
         n_ems: int = N_EMS,
         normalization: Normalization = "per_axis",
+        item_probs: np.ndarray | None = None,
     ) -> None:
         if num_envs <= 0:
             raise InputError(f"num_envs must be positive, got {num_envs}")
         self.num_envs = int(num_envs)
         self.bin_size = tuple(int(v) for v in bin_size)
         L, W, H = self.bin_size
-        self.item_types = np.ascontiguousarray(
-            default_item_types(self.bin_size) if item_types is None else item_types, dtype=np.int32
-        ).reshape(-1, 3)
+        self.sampler = ItemTypeSampler(default_item_types(self.bin_size) if item_types is None else item_types,
+                                       item_probs)
+        self.item_types = np.ascontiguousarray(self.sampler.item_types)
         self.sequences = np.zeros((0, 1, 3), np.int32) if sequences is None else np.ascontiguousarray(sequences, np.int32)
         if self.sequences.ndim != 3 or self.sequences.shape[2] != 3:
             raise InputError(f"sequences must have shape (n, len, 3), got {self.sequences.shape}")
@@ -192,7 +195,7 @@ class BatchedPackingEnv:
         self._next_seq = np.zeros(1, np.int64)
 
     def _draws(self, k: int) -> np.ndarray:
-        return self._rng.integers(0, len(self.item_types), size=(self.num_envs, k))
+        return self.sampler.indices(self._rng, (self.num_envs, k))
 
     def _kernel_args(self):
         return (self.heightmaps, self.bin_size[2], self.items, self.ems_raw, self.ems_count, self._masks, self.rest_z,

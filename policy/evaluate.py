@@ -50,12 +50,15 @@ class EvalResult:
 
 
 def pack_instance(policy: Policy, bin_size, sequence: np.ndarray, times: list[float]) -> tuple[float, int]:
-    """Pack one sequence until an item fits nowhere; returns (utilization, items packed)."""
+    """Pack one sequence until an item fits nowhere or it ends (a row of zeros ends a sequence
+    shorter than the file's length); returns (utilization, items packed)."""
     L, W, H = bin_size
     hm = np.zeros((L, W), np.int32)
     volume = 0
     packed = 0
     for item in sequence:
+        if item[0] <= 0:
+            break
         t0 = time.perf_counter()
         obs = build_observation(hm, bin_size, item)
         if not obs.action_mask.any():
@@ -92,7 +95,7 @@ def evaluate(policy: Policy, dataset: Dataset, progress: bool = True) -> EvalRes
         num=float(nums.mean()),
         decision_ms=float(np.median(times) * 1e3) if times else float("nan"),
         decision_ms_mean=float(np.mean(times) * 1e3) if times else float("nan"),
-        exhausted=float((nums == dataset.items.shape[1]).mean()),
+        exhausted=float((nums == (dataset.items[..., 0] > 0).sum(1)).mean()),
         utilizations=utis,
         items_packed=nums,
     )

@@ -98,11 +98,16 @@ def native_bf16(device: torch.device) -> bool:
 class EnvConfig:
     bin_size: tuple[int, int, int] = within((10, 10, 10), f"[1, {MAX_BIN_SIDE}]")
     item_types: tuple[tuple[int, int, int], ...] | None = within(None, f"[1, {MAX_BIN_SIDE}]")  # None: RS types for the bin
+    # the chance of each of item_types (None: all alike); the cell's stream (`gopt-cell train --cell`) sets both
+    item_probs: tuple[float, ...] | None = within(None, "[0, 1]")
     normalization: str = one_of("per_axis", NORMALIZATIONS)
     n_ems: int = within(N_EMS, "[1, 1000]")
 
     def __post_init__(self) -> None:
         check_fields(self, "env")
+        if self.item_probs is not None and (self.item_types is None or len(self.item_probs) != len(self.item_types)
+                                            or sum(self.item_probs) <= 0):
+            raise InputError("env.item_probs needs env.item_types, one probability for each type, not all 0")
 
 
 @dataclass(frozen=True)
@@ -207,7 +212,7 @@ class PPOTrainer:
         item_types = None if envc.item_types is None else np.array(envc.item_types, np.int32)
         self.env = BatchedPackingEnv(
             ppo.num_envs, bin_size=envc.bin_size, item_types=item_types, seed=config.seed,
-            n_ems=envc.n_ems, normalization=envc.normalization,
+            n_ems=envc.n_ems, normalization=envc.normalization, item_probs=envc.item_probs,
         )
         self.obs = self.env.reset()
         self.torch_rng = torch.Generator(device=self.device).manual_seed(config.seed + 1)

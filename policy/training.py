@@ -30,7 +30,7 @@ from policy.checkpoint import (
 from policy.dataset import DEFAULT_DATASET, Dataset, load_dataset
 from policy.bounds import check_fields, one_of, within
 from policy.errors import InputError
-from policy.files import atomic_write, atomic_write_text
+from policy.files import atomic_write, atomic_write_text, sha256_file
 from policy.network import widen_into
 from policy.ppo import MAX_LEARNING_RATE, MAX_TOTAL_STEPS, PPOTrainer, TrainConfig, greedy_evaluate
 
@@ -83,13 +83,18 @@ def start_from_checkpoint(trainer: PPOTrainer, path: Path) -> dict:
         widen_into(trainer.net, net.state_dict())
     else:
         raise InputError(f"--init-from {path}: network {net.config} does not match this run's {mine}")
-    return {"path": str(path), "env_steps": meta.get("env_steps"), "eval": meta.get("eval")}
+    return {"path": str(path), "sha256": sha256_file(path), "env_steps": meta.get("env_steps"), "eval": meta.get("eval")}
 
 
 class TrainingRun:
-    def __init__(self, config: TrainConfig, options: RunOptions, resume: bool | None = None):
+    def __init__(self, config: TrainConfig, options: RunOptions, resume: bool | None = None,
+                 eval_data: Dataset | None = None, stream: dict | None = None):
         """resume None: continue when the directory has a state, else start fresh;
-        True: a state must exist; False: a state must not exist."""
+        True: a state must exist; False: a state must not exist. `eval_data`: the instances
+        evaluated (their first `eval_instances`) in place of the test file, in their own bin;
+        `stream`: what the items stand for (the cell's stream, `cell.item_stream`), recorded
+        with every checkpoint. A resumed run keeps its own of both (the instances are saved
+        with the state)."""
         self.options = options
         out = Path(options.out_dir)
         state_path = out / STATE_FILE
@@ -101,6 +106,7 @@ class TrainingRun:
         self.best_eval_uti = -math.inf
         self.wall_s = 0.0
         self.init_from: dict | None = None
+        self.stream = stream
         self.notes: list[str] = []  # what the caller should tell the user before the run starts
         self.resumed = False  # whether this run continues a saved state (a new run: False)
         if state_path.exists():
@@ -117,6 +123,12 @@ class TrainingRun:
             self.best_eval_uti = float(state.get("best_eval_uti", -math.inf))
             self.wall_s = float(state.get("wall_s", 0.0))
             self.init_from = state.get("init_from")
+            self.stream = state.get("stream")
+            eval_data = None
+            if "run.eval_items" in tensors:
+                saved, items = state["eval_data"], tensors["run.eval_items"].numpy()
+                eval_data = Dataset(tuple(saved["bin_size"]), items, np.unique(items[items[..., 0] > 0], axis=0),
+                                    saved["description"])
             self.rows = self._read_log(out / "train.csv", self.trainer.global_step)
             self.resumed = True
             self.notes.append(self._resume_note(out))
@@ -127,11 +139,19 @@ class TrainingRun:
         self.config = self.trainer.config
         if self.trainer.precision_note:
             self.notes.append(self.trainer.precision_note)
-        self.eval_data = (
-            eval_dataset_for(options.eval_dataset, self.config.env.bin_size, options.eval_instances)
-            if options.eval_every > 0 and options.eval_instances > 0
-            else None
-        )
+        if options.eval_every == 0 or options.eval_instances == 0:
+            self.eval_data = None
+        elif eval_data is not None:
+            self.eval_data = eval_data.head(min(options.eval_instances, len(eval_data.items)))
+        else:
+            self.eval_data = eval_dataset_for(options.eval_dataset, self.config.env.bin_size, options.eval_instances)
+        self.eval_name = Path(options.eval_dataset).name if eval_data is None else eval_data.description
+        self.own_eval = eval_data  # the instances given in place of the test file, saved with the state
+
+    def _eval_data_record(self) -> dict:
+        if self.own_eval is None:
+            return {}
+        return {"eval_data": {"bin_size": list(self.own_eval.bin_size), "description": self.own_eval.description}}
 
     def _resume_note(self, out: Path) -> str:
         step, ppo = self.trainer.global_step, self.trainer.config.ppo
@@ -185,7 +205,7 @@ class TrainingRun:
         data = self.eval_data
         result = greedy_evaluate(self.trainer.net, data.items, replace(self.config.env, bin_size=data.bin_size),
                                  self.options.device)
-        return {**result, "dataset": str(Path(self.options.eval_dataset).name)}
+        return {**result, "dataset": self.eval_name}
 
     def policy_info(self, evaluation: dict | None) -> dict:
         return {
@@ -197,6 +217,7 @@ class TrainingRun:
             "eval": evaluation,
             "wall_s": self.wall_s,
             "init_from": self.init_from,
+            "stream": self.stream,
         }
 
     def checkpoint(self, evaluation: dict | None) -> None:
@@ -204,7 +225,9 @@ class TrainingRun:
         self._write_log()
         save_policy(out / "latest.safetensors", self.trainer.net, self.policy_info(evaluation))
         save_train_state(out / STATE_FILE, self.trainer,
-                         {"best_eval_uti": self.best_eval_uti, "wall_s": self.wall_s, "init_from": self.init_from})
+                         {"best_eval_uti": self.best_eval_uti, "wall_s": self.wall_s, "init_from": self.init_from,
+                          "stream": self.stream, **self._eval_data_record()},
+                         None if self.own_eval is None else {"eval_items": self.own_eval.items})
         if self.rows:
             self._plot()
 

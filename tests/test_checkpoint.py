@@ -287,7 +287,8 @@ def test_train_init_from_starts_with_the_checkpoint_weights(tmp_path, capsys):
 
 def test_train_init_from_widens_a_narrower_checkpoint(tmp_path, capsys):
     """--init-from a checkpoint with narrower transformer MLPs: the run starts from the
-    same function (lr 0 keeps it); the other way round exits 2."""
+    same function (lr 0 keeps it); the other way round exits 2; a run whose config does not
+    say takes the checkpoint's network."""
     wide_toml = tmp_path / "wide.toml"
     wide_toml.write_text(FROZEN_TOML + "ffn_expansion = 2\n")
     torch.manual_seed(9)
@@ -304,11 +305,17 @@ def test_train_init_from_widens_a_narrower_checkpoint(tmp_path, capsys):
         for got, want in zip(trained(*x), start(*x)):
             torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-6)
     narrow_toml = tmp_path / "narrow.toml"
-    narrow_toml.write_text(TINY_TOML)
+    narrow_toml.write_text(TINY_TOML + "ffn_expansion = 1\n")
     capsys.readouterr()
     rc = main(["train", "--config", str(narrow_toml), "--out", str(tmp_path / "other"), "--total-steps", "32",
                "--no-progress", "--init-from", str(out / "latest.safetensors")])
     rejection_line(rc, capsys.readouterr().err, "init-from, wider")
+    # a config that leaves the network's width unsaid takes the checkpoint's
+    tiny_toml = tmp_path / "tiny.toml"
+    tiny_toml.write_text(TINY_TOML)
+    assert main(["train", "--config", str(tiny_toml), "--out", str(tmp_path / "same"), "--total-steps", "32",
+                 "--eval-every", "0", "--no-progress", "--init-from", str(out / "latest.safetensors")]) == 0
+    assert load_policy_checkpoint(tmp_path / "same" / "latest.safetensors")[0].config.ffn_expansion == 2
 
 
 def test_train_cli_rejects_bad_config(tmp_path, capsys):

@@ -9,7 +9,8 @@ import torch
 from cli_helpers import cli_rejection
 
 from policy.dataset import sample_rs_dataset
-from policy.deliberate import DEFAULT_BUDGET, DeliberatePolicy, ItemTypeSampler, parse_budget, switch_choice
+from policy.deliberate import DEFAULT_BUDGET, DeliberatePolicy, parse_budget, switch_choice
+from policy.items import ItemTypeSampler
 from policy.env import apply_action
 from policy.errors import InputError
 from policy.evaluate import pack_instance

@@ -13,6 +13,7 @@ from cell.commands.episode_args import (
     add_episode_arguments, add_video_arguments, episode_config, episodes_arg, load_cell_config, positive_episodes,
     video_flags_given, video_settings,
 )
+from cell.item_stream import resolve_checkpoint
 from cell.records import check_out_dir, format_summary, summarize
 from cell.sweep import Job, episode_key, run_jobs
 
@@ -32,7 +33,7 @@ def run(args: argparse.Namespace) -> int:
 
     positive_episodes(args.episodes)
     cell_config = load_cell_config(args)
-    base = episode_config(args, cell_config)
+    base = resolve_checkpoint(cell_config, episode_config(args, cell_config))
     check_episode_inputs(base)
     settings = video_settings(args) if args.video else None
     out = check_out_dir(args.out)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import math
 import os
 import sys
@@ -90,9 +89,8 @@ def run(args: argparse.Namespace) -> int:
     cell_config = load_cell_config(args)
     base = episode_config(args, cell_config)
     jobs = grid_jobs(cell_config, base, buffers, noises, args.episodes, policies)  # checks every buffer
-    for policy in policies or [base.policy]:
-        for noise in noises:
-            check_episode_inputs(dataclasses.replace(base, noise=noise, policy=policy))
+    for cfg in {(j.config.policy, j.config.noise, j.config.checkpoint): j.config for j in jobs}.values():
+        check_episode_inputs(cfg)
     out = check_out_dir(args.out)
     workers = capped_workers(args.workers, local=args.ray_address is None, forced=args.oversubscribe)  # after the checks
     records = run_jobs(jobs, cell_config, out, run_episode, workers=workers, backend=args.backend,

@@ -5,7 +5,16 @@ Configuration: the paper's defaults, then `--preset`, then `--config FILE.toml`
 A directory that already holds a run is resumed with its saved config; `--total-steps`
 and `--learning-rate` given then move its lr schedule (the horizon and the peak of the
 linear decay; without them the run keeps its own); the other config flags and an
-`--init-from` given then are reported and ignored.
+`--init-from` given then are reported and ignored. A new run `--init-from` a checkpoint
+takes that checkpoint's network (the preset's and a config file's [network] keys over it).
+
+`--cell P` and/or `--catalog C` (with `--buffer-cm`, `--buffer-mode`, `--pick-faces`) train
+on the cell's own items instead of RS ones (`cell.item_stream.ItemStream`): the bin is the
+cell's grid, the item types and their chances the catalog's boxes on the faces the pick puts
+up, buffered as the episode buffers them, and the evaluations pack the first
+`--eval-instances` of its seeded piles from seed `EVAL_PILE_SEED` on (apart from the seeds
+`eval` and `run` measure with); the checkpoints record the stream (`stream` in their JSON),
+which `--checkpoint auto` matches.
 """
 
 from __future__ import annotations
@@ -16,6 +25,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from cell.cli import finite_float, int_at_most, seed_arg
+from cell.commands.episode_args import STREAM_FLAGS, add_stream_arguments, item_stream
 from cell.records import check_out_dir
 from policy.bounds import FieldError, arg_type, read_toml
 from policy.dataset import MAX_BIN_SIDE
@@ -35,6 +45,9 @@ CONFIG_SECTIONS = ("ppo", "env", "network")
 # --learning-rate: above 0 (0 trains nothing; a config file may still say 0 to freeze the
 # weights) and at most policy.ppo.MAX_LEARNING_RATE, repeated so that the flags load without torch
 MAX_LEARNING_RATE = 1.0
+# the training run's evaluation piles start here: apart from the seeds `eval --cell` (0..199 by
+# default) and the physics episodes (0..19) are measured on, so choosing `best` picks no seed
+EVAL_PILE_SEED = 100_000
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -64,6 +77,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         if name == "learning_rate":
             kind = finite_float(0, MAX_LEARNING_RATE)
         parser.add_argument(f"--{name.replace('_', '-')}", type=kind, dest=name)
+    add_stream_arguments(parser)
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON line")
 
@@ -81,13 +95,18 @@ def read_config(path: Path) -> dict:
     return data
 
 
-def build_config(args: argparse.Namespace):
+def build_config(args: argparse.Namespace, stream=None):
+    """The run's config from the preset, the config file, the flags and `stream` (the cell's
+    items, `cell.item_stream.ItemStream`)."""
+    from policy.checkpoint import policy_record
     from policy.ppo import PRESETS, TrainConfig
 
     preset = args.preset or "paper"
     if preset not in PRESETS:
         raise InputError(f"unknown preset '{preset}'; choose from {', '.join(PRESETS)}")
     layers = [PRESETS[preset]]
+    if args.init_from is not None:  # its network, under the preset's and the file's [network] keys
+        layers.insert(0, {"network": policy_record(args.init_from).get("network") or {}})
     if args.config is not None:
         layers.append(read_config(args.config))
     merged: dict = {"ppo": {}, "env": {}, "network": {}}
@@ -106,8 +125,16 @@ def build_config(args: argparse.Namespace):
     for name in PPO_SWITCHES:
         if getattr(args, name) is not None:
             ppo[name] = getattr(args, name)
+    if args.bin_size is not None and stream is not None:
+        raise InputError("--bin-size: with --cell or --catalog the bin is the cell's grid")
     if args.bin_size is not None:
         merged["env"]["bin_size"] = list(args.bin_size)
+    if stream is not None:
+        if fixed := [key for key in ("bin_size", "item_types", "item_probs") if key in merged["env"]]:
+            raise InputError(f"[env] {', '.join(fixed)}: with --cell or --catalog the bin and the items are the cell's")
+        types, probabilities = stream.item_types()
+        merged["env"].update(bin_size=list(stream.bin_cells), item_types=types.tolist(),
+                             item_probs=probabilities.tolist())
     if args.normalization is not None:
         merged["env"]["normalization"] = args.normalization
     if args.transformer is not None:
@@ -124,7 +151,7 @@ def config_flags_given(args: argparse.Namespace) -> list[str]:
     """The flags given that shape what a new run learns; a resumed run keeps its saved
     config, so these do nothing there (--learning-rate and --total-steps move its schedule)."""
     names = ["config", "preset", "seed", "bin_size", "normalization", "transformer", *PPO_SWITCHES,
-             *(name for name in PPO_FLAGS if name != "learning_rate")]
+             *(name for name in PPO_FLAGS if name != "learning_rate"), "cell", "catalog", *STREAM_FLAGS]
     return [f"--{name.replace('_', '-')}" for name in names if getattr(args, name) is not None]
 
 
@@ -157,7 +184,14 @@ def run(args: argparse.Namespace) -> int:
 
     check_out_dir(args.out)  # a file, or a folder under one, fails now, not at the first checkpoint
     set_threads(args.threads)
-    training = TrainingRun(build_config(args), run_options(args), resume=True if args.resume else None)
+    stream = item_stream(args)
+    if stream is not None and args.eval_dataset is not None:
+        raise InputError("--eval-dataset: with --cell or --catalog the evaluations pack the cell's seeded piles")
+    config, options = build_config(args, stream), run_options(args)
+    eval_piles = (stream.piles(options.eval_instances, EVAL_PILE_SEED)
+                  if stream is not None and options.eval_every > 0 and options.eval_instances > 0 else None)
+    training = TrainingRun(config, options, resume=True if args.resume else None,
+                           eval_data=eval_piles, stream=None if stream is None else stream.describe())
     notes = training.notes
     if training.resumed and (ignored := config_flags_given(args)):
         notes = [*notes, f"{', '.join(ignored)}: ignored, a resumed run keeps its saved config "

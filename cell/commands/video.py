@@ -7,6 +7,7 @@ import contextlib
 import sys
 
 from cell.cli import print_json
+from cell.item_stream import resolve_checkpoint
 from cell.records import make_out_dir
 from cell.commands.episode_args import (
     add_episode_arguments, add_video_arguments, episode_config, load_cell_config, video_path, video_settings,
@@ -27,7 +28,7 @@ def run(args: argparse.Namespace) -> int:
     out = video_path(args.out)
     settings = video_settings(args)
     cell_config = load_cell_config(args)
-    cfg = episode_config(args, cell_config)
+    cfg = resolve_checkpoint(cell_config, episode_config(args, cell_config))
     check_episode_inputs(cfg)
     created = [p for p in (out.parent, *out.parent.parents) if not p.exists()]  # deepest first
     make_out_dir(out.parent)
