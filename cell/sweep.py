@@ -79,8 +79,10 @@ def grid_jobs(
 ) -> list[Job]:
     """Policies x staging shelves (slots) x buffers (cm, or `adaptive`) x noises x `episodes` seeds;
     every cell of the grid gets the same seeds (`policies` empty: the base config's policy alone;
-    `stagings` empty: the cell config's own shelf)."""
+    `stagings` empty: the cell config's own shelf); checkpoint `auto` is chosen for each policy
+    and buffer (`cell.item_stream.resolve_checkpoint`)."""
     from cell.config import with_staging  # the cell's config module: not for a stand-in cell
+    from cell.item_stream import resolve_checkpoint
 
     jobs = []
     for policy in policies or (base.policy,):
@@ -88,9 +90,9 @@ def grid_jobs(
             cell = None if slots is None else with_staging(cell_config, slots)
             for noise in noises:
                 for buffer in buffers:
+                    chosen = resolve_checkpoint(cell_config, dataclasses.replace(with_buffer(base, buffer), policy=policy))
                     for i in range(episodes):
-                        cfg = dataclasses.replace(with_buffer(base, buffer), policy=policy, noise=noise,
-                                                  seed=base.seed + i)
+                        cfg = dataclasses.replace(chosen, noise=noise, seed=base.seed + i)
                         jobs.append(Job(i, cfg, episode_key(cell_config if cell is None else cell, cfg), cell))
     return jobs
 

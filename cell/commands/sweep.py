@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import math
 import os
 import sys
@@ -108,9 +107,8 @@ def run(args: argparse.Namespace) -> int:
 
     for cell in {job.cell.staging.slots: job.cell for job in jobs if job.cell is not None}.values():
         check_reach(cell)  # each shelf's slots within the arm's reach: one line, exit 2
-    for policy in policies or [base.policy]:
-        for noise in noises:
-            check_episode_inputs(dataclasses.replace(base, noise=noise, policy=policy))
+    for cfg in {(j.config.policy, j.config.noise, j.config.checkpoint): j.config for j in jobs}.values():
+        check_episode_inputs(cfg)
     out = check_out_dir(args.out)
     workers = capped_workers(args.workers, local=args.ray_address is None, forced=args.oversubscribe)  # after the checks
     records = run_jobs(jobs, cell_config, out, run_episode, workers=workers, backend=args.backend,
