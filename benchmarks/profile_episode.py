@@ -49,7 +49,7 @@ STAGES = [
     ("policy.gopt_agent", "GOPTPolicy.select", "planning: GOPT network"),
     ("cell.episode", "Episode.plan", "planning: support and fit"),
     ("cell.ground_truth", "true_heightmap", "judge and record"),
-    ("cell.failures", "judge_placement", "judge and record"),
+    ("cell.failures", "judge_placed", "judge and record"),
     ("cell.ground_truth", "fits_on_truth", "judge and record"),
     ("cell.episode", "Episode.record", "judge and record"),
     ("cell.sim", "Cell.__init__", "set-up: scene and pile"),

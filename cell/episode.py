@@ -30,7 +30,7 @@ from tqdm import tqdm
 from cell.cameras import CameraRenderer
 from cell.config import CellConfig
 from cell.episode_config import ADAPTIVE, EpisodeConfig, describe_buffer, inflated, to_cells
-from cell.failures import OUTCOME_KINDS, axis_yaw_error, judge_neighbours, judge_placement
+from cell.failures import OUTCOME_KINDS, axis_yaw_error, judge_neighbours, judge_placed
 from cell.ground_truth import SLIVER_M, fits_on_truth, true_heightmap, true_utilization
 from cell.records import EpisodeRecord, Failure, Stat, provenance
 from cell.robot.payload import measured_payload
@@ -668,10 +668,9 @@ class Episode:
         final = self.cell.true_box(box)
         failures = [Failure(item, OUTCOME_KINDS[outcome.failure], outcome.detail)] if outcome.failure else []
         neighbours = {j: self.cell.true_box(j) for j in before}
-        failures += judge_placement(item, final, before, neighbours, self.frame, self.cfg, (target, plan.yaw),
-                                    self.cell_config.judge)
-        # an earlier box moved or tilted past the limits by this placement: a collapse (RoboBPP)
-        self.collapsed += bool(judge_neighbours(item, before, neighbours, self.cfg))
+        hurt = judge_neighbours(item, before, neighbours, self.cfg)
+        failures += judge_placed(item, final, self.frame, self.cfg, (target, plan.yaw), self.cell_config.judge) + hurt
+        self.collapsed += bool(hurt)  # an earlier box moved or tilted past the limits by this placement (RoboBPP)
         self.failures += failures
         true_dims = (max(truth_in_hand.footprint), min(truth_in_hand.footprint), truth_in_hand.height)
         self.items.append({

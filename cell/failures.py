@@ -37,9 +37,15 @@ def judge_placement(
     frame: BinFrame, cfg: EpisodeConfig, aimed: tuple[np.ndarray, float] | None = None,
     judge: JudgeConfig | None = None,
 ) -> list[Failure]:
-    """Failures of one settled placement. `before`: earlier boxes' centres before it,
-    `neighbours`: the same boxes now; `aimed`: where the robot sent the box's bottom-face
-    centre (world) and the yaw of its long axis, against which it is `misplaced`."""
+    """Failures of one settled placement: the placed box's (`judge_placed`), then the earlier
+    boxes' (`judge_neighbours`; `before`: their centres before it, `neighbours`: the same boxes now)."""
+    return judge_placed(item, placed, frame, cfg, aimed, judge) + judge_neighbours(item, before, neighbours, cfg)
+
+
+def judge_placed(item: int, placed: TrueBox, frame: BinFrame, cfg: EpisodeConfig,
+                 aimed: tuple[np.ndarray, float] | None = None, judge: JudgeConfig | None = None) -> list[Failure]:
+    """Failures of the placed box itself; `aimed`: where the robot sent its bottom-face centre
+    (world) and the yaw of its long axis, against which it is `misplaced`."""
     out = []
     if aimed is not None:
         judge = judge or JudgeConfig()
@@ -56,7 +62,7 @@ def judge_placement(
     past = max(float(-local.min()), float((local - frame.inner_size).max()))
     if placed.location != "packing" or past > margin:
         out.append(Failure(item, "outside", f"{placed.location}, a corner {1000 * past:.1f} mm past the walls or rim"))
-    return out + judge_neighbours(item, before, neighbours, cfg)
+    return out
 
 
 def judge_neighbours(item: int, before: dict[int, np.ndarray], neighbours: dict[int, TrueBox],

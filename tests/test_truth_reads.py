@@ -29,7 +29,7 @@ DOC = ROOT / "docs" / "wrist-sensing.md"
 TRUTH_METHODS = {"true_box", "true_boxes", "true_grasp", "true_payload", "true_pick_candidates", "box_contacts",
                  "max_penetration", "physics_warnings", "_location", "_covered", "_blocked"}
 TRUTH_FUNCTIONS = {"true_heightmap", "true_utilization", "fits_on_truth", "box_corners", "fully_inside",
-                   "judge_placement"}
+                   "judge_placement", "judge_placed", "judge_neighbours"}
 TRUTH_ATTRIBUTES = {"final", "max_contact_force", "rest_time_s", "put_back_force", "max_pull", "max_moment"}
 # raw MuJoCo state: the true poses, speeds, contacts, forces and masses (`data.time`, the clock, is not)
 DATA_FIELDS = {"xpos", "xquat", "xmat", "xipos", "geom_xpos", "geom_xmat", "qpos", "qvel", "qacc", "cvel",
