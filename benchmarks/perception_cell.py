@@ -15,6 +15,7 @@ import numpy as np
 from cell.cameras import CameraRenderer
 from cell.config import CellConfig
 from cell.ground_truth import true_heightmap
+from cell.scene import bins
 from cell.sim import Cell
 from perception.camera import DepthFrame, Pose
 from perception.heightmap import BinGrid
@@ -28,11 +29,8 @@ def packing_grid(cell: Cell) -> BinGrid:
 
 
 def source_grid(cell: Cell) -> BinGrid:
-    """The source bin as `cell.episode` builds it."""
-    bins = cell.config.bins
-    src = bins.source
-    origin = np.array([*(np.array(src.center_xy) - np.array(src.inner_size[:2]) / 2), bins.table_height + src.floor_thickness])
-    return BinGrid(Pose(np.eye(3), origin), src.inner_size, bins.grid_cell)
+    """The source bin as the episode sees it (`cell.scene.bins.source_grid`)."""
+    return bins.source_grid(cell.config)
 
 
 def render(cell: Cell, renderer: CameraRenderer, camera: str) -> DepthFrame:

@@ -23,7 +23,8 @@ from tqdm import tqdm
 
 from benchmarks import perception_cell as pc
 from cell.cameras import CameraRenderer
-from cell.sim import Cell, TrueBox
+from cell.scene.truth import TrueBox
+from cell.sim import Cell
 from perception.noise import SensorNoise, noise_profile
 from perception.picking import choose_pick
 

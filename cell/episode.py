@@ -34,7 +34,10 @@ from cell.failures import OUTCOME_KINDS, axis_yaw_error, judge_neighbours, judge
 from cell.ground_truth import SLIVER_M, fits_on_truth, true_heightmap, true_utilization
 from cell.records import EpisodeRecord, Failure, Stat, provenance
 from cell.robot.payload import measured_payload
-from cell.sim import Cell, Grasp, instability
+from cell.robot.placing import Grasp
+from cell.scene.truth import instability
+from cell.scene.bins import source_grid
+from cell.sim import Cell
 from cell.staging import AGAIN, Shelf
 from cell.planning.clearance import Fit, PlacedBox, SideSigmas, Sides, fit_in_footprint, inflation, side_sigmas
 from cell.planning.calibration import Calibration, calibration_path, load_calibration
@@ -162,9 +165,7 @@ class Episode:
         self.frame = self.cell.packing_bin_frame()
         self.grid = BinGrid(Pose(np.eye(3), self.frame.origin), tuple(self.frame.inner_size), self.frame.cell)
         src, bins = cell_config.bins.source, cell_config.bins
-        src_origin = np.array([*(np.array(src.center_xy) - np.array(src.inner_size[:2]) / 2),
-                               bins.table_height + src.floor_thickness])
-        self.source_grid = BinGrid(Pose(np.eye(3), src_origin), src.inner_size, bins.grid_cell)
+        self.source_grid = source_grid(cell_config)
         # the rim band perception registers each frame on is that bin's own wall
         self.pick_config = replace(self.perception.picking, rim_wall_m=src.wall_thickness,
                                    cup_radius_m=cell_config.suction.cup_diameter / 2)

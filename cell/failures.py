@@ -15,7 +15,8 @@ from cell.config import JudgeConfig
 from cell.episode_config import EpisodeConfig
 from cell.ground_truth import box_corners
 from cell.records import Failure
-from cell.sim import BinFrame, TrueBox
+from cell.scene.bins import BinFrame
+from cell.scene.truth import TrueBox
 
 # what `Cell.pick` / `Cell.place` / `Cell.put_back` outcomes call a failure -> the record's kind
 OUTCOME_KINDS = {"collision": "collision", "drop": "dropped", "not_holding": "dropped", "ik": "ik", "set_down": "set_down"}

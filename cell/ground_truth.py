@@ -16,7 +16,8 @@ import cv2
 import mujoco
 import numpy as np
 
-from cell.sim import BinFrame, TrueBox
+from cell.scene.bins import BinFrame
+from cell.scene.truth import TrueBox
 from policy.observation import build_observation
 
 TOUCH_M = 1e-4  # overlaps thinner than this (an edge on a cell boundary) do not count

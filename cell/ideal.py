@@ -1,4 +1,4 @@
-"""Ideal sensing: true boxes in, a simple flat-support packer out (tests, benchmark, example).
+"""Ideal sensing: the simulator's truth as the cell's senses (`IdealSensing`), and a flat-support packer on it.
 
 Not the episode loop (that one perceives and plans with the policy); this one hands the
 simulator's truth to the motion layer, so what it measures is the cell itself: where a
@@ -9,14 +9,105 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
+import mujoco
 import numpy as np
 
-from cell.sim import BinFrame, Cell, PickOutcome, PlaceOutcome
+from cell.robot.payload import Payload
+from cell.robot.picking import PickOutcome
+from cell.robot.placing import Grasp, PlaceOutcome
+from cell.scene.bins import BinFrame
+from cell.scene.truth import TrueBox
+
+if TYPE_CHECKING:
+    from cell.robot.suction import Suction
+    from cell.sim import Cell
 
 GAP = 0.006  # m between placed boxes
 SUPPORT = 0.5  # share of the footprint resting on the top it sits on (the centre always does)
 LEVEL = 0.002  # m: cells this close to the resting height count as support
+
+
+class IdealSensing:
+    """What perception would see were it perfect (a part of `cell.sim.Cell`): the pickable boxes,
+    the grasp and the payload from the truth, for tests, `bench cell` and `run_cycles` only."""
+
+    model: mujoco.MjModel
+    data: mujoco.MjData
+    suction: Suction
+    box_bodies: np.ndarray
+    box_geoms: np.ndarray
+
+    def true_pick_candidates(self, max_tilt_deg: float = 30.0) -> list[TrueBox]:
+        """Ideal sensing's choice of pickable boxes in the source bin, best first.
+
+        Top face within `max_tilt_deg` of level (picked along its normal, `TrueBox.up`) and
+        nothing above the cup's footprint; boxes with nothing over them at all first, then
+        those without side contacts (not wedged against walls or neighbours), then by how
+        much lies under other boxes, then the highest.
+        """
+        d = self.data
+        wedged = set()
+        for k in range(d.ncon):
+            c = d.contact[k]
+            if abs(c.frame[2]) < 0.7:
+                wedged.update(int(i) for i in np.flatnonzero(np.isin(self.box_geoms, (c.geom1, c.geom2))))
+        scored = []
+        for b in self.true_boxes():
+            if b.location != "source" or b.tilt_deg > max_tilt_deg:
+                continue
+            cup_covered, face_covered = self._covered(b)
+            if not cup_covered:
+                scored.append(((face_covered > 0, b.index in wedged, face_covered, -b.top_center[2]), b))
+        return [b for _, b in sorted(scored, key=lambda sb: sb[0])]
+
+    def _covered(self, box: TrueBox) -> tuple[bool, int]:
+        """(cup footprint covered, other points covered): rays cast down that hit another body
+        above the point first.
+
+        The cup's footprint is its centre and four points on the lip; the other points are
+        a 3 x 3 grid over the top face and the bottom face's corners (inset 1 cm), so a
+        neighbour lying over the low side of a tilted box counts too.
+        """
+        rot = np.zeros(9)
+        mujoco.mju_quat2Mat(rot, box.quat)
+        rot = rot.reshape(3, 3)
+        a1, a2 = [rot[:, k] for k in range(3) if k != box.up_axis]
+        half = np.maximum(np.array(box.footprint) / 2 - 0.01, 0.0)
+        r, up = self.suction.lip_radius, box.up
+        top, bottom = box.pos + up * box.height / 2, box.pos - up * box.height / 2
+        cup = [top + du * a1 + dv * a2 for du, dv in ((0, 0), (r, 0), (-r, 0), (0, r), (0, -r))]
+        face = [top + u * half[0] * a1 + v * half[1] * a2 for u in (-1, 0, 1) for v in (-1, 0, 1)]
+        low = [bottom + u * half[0] * a1 + v * half[1] * a2 for u in (-1, 1) for v in (-1, 1)]
+        blocked = [self._blocked(box, p, up) for p in cup]  # along the cup's approach
+        blocked += [self._blocked(box, p, np.array([0.0, 0.0, 1.0])) for p in face + low]
+        return any(blocked[: len(cup)]), sum(blocked[len(cup) :])
+
+    def _blocked(self, box: TrueBox, point: np.ndarray, up: np.ndarray) -> bool:
+        """Whether a ray coming down along -up onto `point` hits another body before it."""
+        geomid = np.zeros(1, dtype=np.int32)
+        dist = mujoco.mj_ray(self.model, self.data, point + up, -up, None, 1, -1, geomid)
+        if geomid[0] < 0 or self.model.geom_bodyid[geomid[0]] == self.box_bodies[box.index]:
+            return False
+        return dist < 1.0 - 1e-3
+
+    def true_grasp(self) -> Grasp:
+        """Ideal sensing: the held box's true pose in the hand."""
+        if self.suction.held is None:
+            raise RuntimeError("true_grasp: no box is held")
+        box = self.true_box(self.suction.held)
+        pos, rot = self.tcp_pose()
+        tool_yaw = float(np.arctan2(rot[1, 0], rot[0, 0]))
+        return Grasp(offset=rot.T @ (box.bottom_center - pos), yaw=box.yaw - tool_yaw, footprint=box.footprint)
+
+    def true_payload(self) -> Payload:
+        """Ideal sensing: the held box's true mass and centre of mass (TCP frame)."""
+        if self.suction.held is None:
+            raise RuntimeError("true_payload: no box is held")
+        pos, rot = self.tcp_pose()
+        body = self.box_bodies[self.suction.held]
+        return Payload(float(self.model.body_mass[body]), rot.T @ (self.data.xipos[body] - pos))
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,9 @@ import pytest
 from cell.config import CellConfig, PileConfig
 from cell.ideal import run_cycles
 from cell.scene.catalog import load_catalog, standing_heights
-from cell.sim import Cell, check_reach, rim_z
+from cell.robot.reach import check_reach
+from cell.scene.bins import rim_z
+from cell.sim import Cell
 from cli_helpers import cli_rejection
 from policy.errors import InputError
 

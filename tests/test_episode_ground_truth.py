@@ -10,7 +10,8 @@ import dataclasses
 from cell.episode_config import EpisodeConfig
 from cell.failures import judge_neighbours, judge_placement
 from cell.ground_truth import SLIVER_M, fully_inside, true_heightmap, true_utilization
-from cell.sim import BinFrame, TrueBox
+from cell.scene.bins import BinFrame
+from cell.scene.truth import TrueBox
 
 FRAME = BinFrame(origin=np.array([1.0, 2.0, 0.5]), inner_size=np.array([0.56, 0.365, 0.21]), cell=0.007, grid=(80, 52, 30))
 

@@ -7,7 +7,7 @@ import pytest
 
 from cell.failures import axis_yaw_error as _axis_yaw_error
 from cell.episode_config import to_cells
-from cell.sim import TrueBox
+from cell.scene.truth import TrueBox
 
 
 @pytest.mark.parametrize("metres,cells", [
@@ -148,7 +148,7 @@ def test_a_slot_out_of_reach_or_found_taken_is_planned_elsewhere_then_the_box_is
     from cell.config import CellConfig, PileConfig
     from cell.episode import Episode
     from cell.episode_config import EpisodeConfig
-    from cell.sim import PlaceOutcome
+    from cell.robot.placing import PlaceOutcome
     from perception.measure import BoxMeasurement
 
     ep = Episode(CellConfig(pile=PileConfig(min_boxes=1, fill_ratio=0.0)),

@@ -469,7 +469,8 @@ def test_physics_warnings_count_mujocos_warnings_by_kind_and_name_an_instability
 
     import mujoco
 
-    from cell.sim import Cell, instability
+    from cell.scene.truth import instability
+    from cell.sim import Cell
 
     model = mujoco.MjModel.from_xml_string('<mujoco><worldbody><body><freejoint/><geom size=".1"/></body></worldbody></mujoco>')
     cell = SimpleNamespace(data=mujoco.MjData(model))

@@ -8,7 +8,8 @@ import pytest
 from cell.config import BinConfig, BinsConfig, CellConfig, MotionConfig
 from cell.robot.motion import ArmIK, IKFailure, TcpPose, time_scale
 from cell.scene.compose import compile_model, compose
-from cell.sim import Cell, _avoid_pairs
+from cell.robot.reach import _avoid_pairs
+from cell.sim import Cell
 from policy.errors import InputError
 
 

@@ -7,7 +7,8 @@ import pytest
 
 from cell.config import CellConfig
 from cell.ideal import run_cycles
-from cell.sim import Cell, rim_z
+from cell.scene.bins import rim_z, source_interior
+from cell.sim import Cell
 from policy.errors import InputError
 
 
@@ -97,17 +98,16 @@ def test_put_back_returns_the_box_to_where_it_was_picked():
     cell.settle(1.0)
     after = cell.true_box(box.index)
     assert after.location == "source" and after.speed < 0.001
-    src = cfg.bins.source
     keep = cfg.pile.max_edge + 0.01
-    lo = np.array(src.center_xy) - np.array(src.inner_size[:2]) / 2 + keep
-    hi = lo + np.array(src.inner_size[:2]) - 2 * keep
+    lo, hi = source_interior(cfg)
+    lo, hi = lo + keep, hi - keep
     set_down_at = np.clip(box.top_center[:2], lo, hi)  # this box came from next to a wall
     assert np.linalg.norm(set_down_at - box.top_center[:2]) > 0.05
     assert np.linalg.norm(after.top_center[:2] - set_down_at) < 0.05  # it may slide a little on the heap
 
 
 def test_approach_turns_towards_vertical_only_as_far_as_the_cup_seals():
-    from cell.sim import APPROACH_TILT_TOLERANCE_DEG, _tilt_towards_vertical
+    from cell.robot.picking import APPROACH_TILT_TOLERANCE_DEG, _tilt_towards_vertical
 
     normal = np.array([np.sin(np.deg2rad(20.0)), 0.0, np.cos(np.deg2rad(20.0))])
     turned = _tilt_towards_vertical(normal, np.deg2rad(20.0), np.deg2rad(APPROACH_TILT_TOLERANCE_DEG))
@@ -123,7 +123,7 @@ def test_placements_keep_the_wall_clearance_whatever_the_plan():
     """A target whose footprint touches a wall moves in to `motion.wall_clearance` from it;
     one already clear of the walls is left alone (hand-worked)."""
     from cell.config import PileConfig
-    from cell.sim import Grasp
+    from cell.robot.placing import Grasp
 
     cfg = CellConfig(pile=PileConfig(min_boxes=2, fill_ratio=0.0))
     cell = Cell(cfg, seed=0)

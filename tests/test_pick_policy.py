@@ -9,7 +9,7 @@ import pytest
 import cell.episode as episode
 from cell.config import CellConfig, PileConfig
 from cell.episode_config import EpisodeConfig
-from cell.sim import PickOutcome
+from cell.robot.picking import PickOutcome
 from perception.measure import BoxMeasurement
 from perception.picking import PickResult, PickTarget, Tier, TopFace
 

@@ -13,7 +13,8 @@ import pytest
 from cell.config import CellConfig, PileConfig
 from cell.episode_config import EpisodeConfig
 from cell.failures import judge_placement
-from cell.sim import Cell, transfer_height
+from cell.scene.bins import transfer_height
+from cell.sim import Cell
 
 
 def _cell(**motion) -> Cell:

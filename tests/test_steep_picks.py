@@ -13,9 +13,8 @@ import pytest
 
 from cell.cameras import CameraRenderer
 from cell.config import CellConfig
+from cell.scene.bins import source_grid
 from cell.sim import Cell
-from perception.camera import Pose
-from perception.heightmap import BinGrid
 from perception.picking import choose_pick
 
 OLD_LIMIT_DEG = 35.0  # PickConfig.max_tilt_deg and SuctionConfig.max_face_tilt_deg before
@@ -78,9 +77,7 @@ def leaning_pile(config: CellConfig) -> Cell:
 
 def _source_view(cell: Cell, config: CellConfig):
     """The overhead source frame (ideal sensing), its bin grid and the cell's pick settings, as `Episode` builds them."""
-    src, bins = config.bins.source, config.bins
-    origin = np.array([*(np.array(src.center_xy) - np.array(src.inner_size[:2]) / 2), bins.table_height + src.floor_thickness])
-    grid = BinGrid(Pose(np.eye(3), origin), src.inner_size, bins.grid_cell)
+    src, grid = config.bins.source, source_grid(config)
     cam = config.cameras.source
     renderer = CameraRenderer(cell.model)
     try:

@@ -1,8 +1,8 @@
 """What the cell decides with cannot reach the simulator's truth (docs/wrist-sensing.md keeps the list).
 
 An AST walk over the cell's own code (every module of `cell/` but the simulator and the judges
-themselves, `cell/sim.py`, `cell/ground_truth.py`, `cell/failures.py`, and the scene building,
-`cell/scene/`): every read of the truth API happens inside a function on `ALLOWED`, the
+themselves, `cell/sim.py` with the robot's moves under physics (`SIMULATOR`), `cell/ground_truth.py`,
+`cell/failures.py`, and the scene, `cell/scene/`, its truth `cell/scene/truth.py`): every read of the truth API happens inside a function on `ALLOWED`, the
 judging and recording places, and nowhere else; inside those, what a truth read returns
 (and what is computed from it) never goes into a decision: a call of the cell's own motion,
 planning, sensing or perception. `perception/` and `policy/` never import `cell` or MuJoCo,
@@ -24,7 +24,7 @@ from perception.noise import NoiseConfig
 ROOT = Path(__file__).resolve().parent.parent
 DOC = ROOT / "docs" / "wrist-sensing.md"
 
-# the truth API: the simulator's true state (cell/sim.py's Cell), the judges (cell/ground_truth.py,
+# the truth API: the simulator's true state (cell/scene/truth.py, cell/ideal.py: parts of cell.sim.Cell), the judges (cell/ground_truth.py,
 # cell/failures.py) and what a move's outcome reports of the physics
 TRUTH_METHODS = {"true_box", "true_boxes", "true_grasp", "true_payload", "true_pick_candidates", "box_contacts",
                  "max_penetration", "physics_warnings", "_location", "_covered", "_blocked"}
@@ -52,6 +52,7 @@ ALLOWED = {
     ("cell/video.py", "CellViewRenderer"): "films the scene: the packing bin's box outlines from the true geoms",
     ("cell/export.py", "scene_xml"): "`gopt-cell scene`: writes the scene as it stands (the boxes' true poses)",
     ("cell/ideal.py", "run_cycles"): "ideal sensing (tests, `bench cell`): picks and places from the truth by design",
+    ("cell/ideal.py", "IdealSensing"): "ideal sensing: the pickable boxes, the grasp and the payload from the truth",
     ("cell/robot/suction.py", "Suction"):
         "the physics of the cup: its contact, the weld's force, the touched face's pose",
     ("cell/robot/force_torque.py", "WristSensor"):
@@ -60,8 +61,11 @@ ALLOWED = {
 WHOLE_CLASSES = {name for _, name in ALLOWED if "." not in name and name[0].isupper()}
 # what a truth read inside an allowed function may go into: the judges and recorders themselves
 JUDGING_METHODS = {"carried", "show_status", "judge_lost", "record"}
-SKIPPED = ("cell/sim.py", "cell/ground_truth.py", "cell/failures.py", "cell/scene/", "cell/config.py",
-           "cell/episode_config.py", "cell/perception_config.py")  # the simulator, the judges, the scene, configs
+# the simulator (the cell and the robot's moves under physics, whose monitors judge them), the judges, the scene, configs
+SIMULATOR = ("cell/sim.py", "cell/robot/execution.py", "cell/robot/picking.py", "cell/robot/placing.py",
+             "cell/robot/station.py")
+SKIPPED = (*SIMULATOR, "cell/ground_truth.py", "cell/failures.py", "cell/scene/", "cell/config.py",
+           "cell/episode_config.py", "cell/perception_config.py")
 # the noise generator's settings (perception/noise.py): the sensors' simulation, never the cell's knowledge
 NOISE_FIELDS = {f.name for f in dataclasses.fields(NoiseConfig)}
 DECISION_MODULES = ("cell/episode.py", "cell/calibrate.py", "cell/planning/", "cell/robot/payload.py")

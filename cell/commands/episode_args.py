@@ -161,7 +161,7 @@ def load_cell_config(args: argparse.Namespace) -> CellConfig:
     staging = getattr(args, "staging", None)
     if isinstance(staging, int):  # run's one shelf (sweep's list of them is its axis, cell.sweep.grid_jobs)
         config = with_staging(config, staging)
-    from cell.sim import check_reach  # MuJoCo: only once the flags are checked
+    from cell.robot.reach import check_reach  # MuJoCo: only once the flags are checked
 
     check_reach(config)  # a box the arm can never carry where the cell needs it: one line, exit 2
     return config

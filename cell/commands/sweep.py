@@ -103,7 +103,7 @@ def run(args: argparse.Namespace) -> int:
     base = episode_config(args, cell_config)
     stagings = parse_slots(args.staging) if args.staging is not None else []
     jobs = grid_jobs(cell_config, base, buffers, noises, args.episodes, policies, stagings)  # checks every buffer and shelf
-    from cell.sim import check_reach  # MuJoCo: only once the flags are checked
+    from cell.robot.reach import check_reach  # MuJoCo: only once the flags are checked
 
     for cell in {job.cell.staging.slots: job.cell for job in jobs if job.cell is not None}.values():
         check_reach(cell)  # each shelf's slots within the arm's reach: one line, exit 2

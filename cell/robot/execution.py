@@ -1,0 +1,202 @@
+"""Robot execution: joint and straight-line trajectories, guarded moves and holds under physics, the hold monitors."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Callable
+
+import mujoco
+import numpy as np
+
+from cell.robot.motion import ArmIK, IKFailure, TcpPose, Trajectory, time_scale
+from cell.scene.bins import regions
+
+if TYPE_CHECKING:
+    from cell.config import CellConfig
+    from cell.robot.force_torque import WristSensor
+    from cell.robot.payload import Payload
+    from cell.robot.suction import Suction
+    from cell.scene.compose import SceneNames
+
+REST_SPEED = 0.001  # m/s: a box is at rest below this
+REST_WATCH_S = 1.0  # a released box must be at rest within this ...
+REST_WINDOW_S = 0.1  # ... and counts as at rest once it stayed below REST_SPEED this long
+MONITOR_EVERY = 5  # physics steps between checks of the carried box's contact forces
+UNWRAP_MARGIN = np.pi / 2  # rad a transfer leaves a joint from its range limit
+IN_POSITION_POLL_S = 0.02  # how often the in-position check reads the TCP
+ZERO_DWELL_S = 0.05  # standing still before the sensor is zeroed: the stop's ringing decays
+
+
+@dataclass
+class _Monitor:
+    max_force: float = 0.0
+    max_force_with: str = ""
+    dropped: str | None = None
+    speeds: list[float] = field(default_factory=list)
+    max_pull: float = 0.0  # cup load, as `Suction.check_hold` judges it
+    max_moment: float = 0.0
+
+
+class Execution:
+    """How the arm moves (a part of `cell.sim.Cell`): its position actuators track time-scaled
+    trajectories, velocity feed-forward and gravity compensation of arm and told payload folded
+    in; guarded moves stop on the wrist sensor; `on_step` observers see every physics step."""
+
+    config: CellConfig
+    model: mujoco.MjModel
+    data: mujoco.MjData
+    names: SceneNames
+    suction: Suction
+    wrist: WristSensor
+    payload: Payload | None
+    ik: ArmIK
+    seeds: dict[str, np.ndarray]
+    q_ref: np.ndarray
+    on_step: list[Callable[[], None]]
+
+    def tcp_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.data.site_xpos[self.tcp_site].copy(), self.data.site_xmat[self.tcp_site].reshape(3, 3).copy()
+
+    def settle(self, max_s: float) -> float:
+        """Run physics with the arm holding still until every box rests; returns the seconds run."""
+        t0, chunk = self.data.time, 0.05
+        while self.data.time - t0 < max_s:
+            self._hold(chunk, _Monitor())
+            if max(self.true_box(i).speed for i in range(len(self.box_bodies))) < REST_SPEED:
+                break
+        return self.data.time - t0
+
+    def tell_payload(self, payload: Payload) -> None:
+        """What the controller compensates and the wrist sensor expects for the held box
+        (URScript set_payload), e.g. once the station has measured it."""
+        if self.suction.held is None:
+            raise RuntimeError("tell_payload: no box is held")
+        self.payload = payload
+
+    def _guard(self, monitor: _Monitor | None, any_direction: bool = False) -> Callable[[], bool]:
+        """Stand still, zero the wrist sensor, and return a guarded move's stop: the cup pushed
+        back (beyond the told payload's weight) past `ft_sensor.touch_force_n`, as the
+        controller reads it (filtered, late), or the sensor at the end of its range; with
+        `any_direction`, also a sideways force past `side_touch_force_n` (a carried box pressed
+        by a neighbour's side)."""
+        self._hold(ZERO_DWELL_S, monitor)
+        self.wrist.zero(self.payload)
+        ft = self.config.robot.ft_sensor
+        limit = ft.touch_force_n
+        if any_direction:
+            return lambda: (self.wrist.saturated or self.wrist.push(self.payload) > limit
+                            or self.wrist.side_force(self.payload) > ft.side_touch_force_n)
+        return lambda: self.wrist.saturated or self.wrist.push(self.payload) > limit
+
+    def _wait_in_position(self, target: TcpPose, monitor: _Monitor) -> None:
+        """Hold until the TCP (from the joint encoders) is within `motion.in_position_tol` of
+        `target`, at most `motion.in_position_max_s`: a robot's in-position check."""
+        mc = self.config.motion
+        give_up = self.data.time + mc.in_position_max_s
+        while np.linalg.norm(self.tcp_pose()[0] - target.pos) > mc.in_position_tol and self.data.time < give_up:
+            self._hold(IN_POSITION_POLL_S, monitor)
+
+    def _held_touches(self, box: int) -> bool:
+        d = self.data
+        geoms = d.contact.geom[: d.ncon]
+        mine = (geoms == self.box_geoms[box]).any(axis=1) & ~(geoms == self.suction.cup_geom).any(axis=1)
+        return bool(mine.any())
+
+    def _current_pose(self) -> TcpPose:
+        return TcpPose.from_matrix(*self.tcp_pose())
+
+    def _transfer(self, pose: TcpPose, region: str, monitor: _Monitor | None = None,
+                  toward: TcpPose | None = None) -> str | None:
+        """Joint-space move to `pose`, solved from the region's seed posture, or from the
+        solution at `toward` (where the next straight descent ends) when there is one:
+        the descent then starts in the arm configuration that reaches its end."""
+        seed = self.seeds[region]
+        if toward is not None:
+            q_end = self.ik.solve(toward, seed, seed)
+            seed = seed if isinstance(q_end, IKFailure) else q_end
+        q = self.ik.solve(pose, seed, seed)
+        if isinstance(q, IKFailure):
+            return q.message()
+        q = self._unwrap_near(q, self.q_ref)
+        self._execute(time_scale([self.q_ref, q], self.model.opt.timestep, self.config.motion), monitor)
+        return None
+
+    def _line(self, start: TcpPose, end: TcpPose, speed: float, monitor: _Monitor | None = None,
+              stop: Callable[[], bool] | None = None, watch: int | None = None) -> str | None:
+        """Straight TCP segment start -> end at most `speed` m/s; `stop` ends it early (guarded move)."""
+        region = self._region_of(end.pos)
+        path = self.ik.line(self.q_ref, start, end, self.seeds[region])
+        if isinstance(path, IKFailure):
+            return path.message()
+        traj = time_scale(path, self.model.opt.timestep, self.config.motion, float(np.linalg.norm(end.pos - start.pos)), speed)
+        self._execute(traj, monitor, stop, watch)
+        return None
+
+    def _hold(self, seconds: float, monitor: _Monitor | None, watch: int | None = None) -> None:
+        n = max(1, int(round(seconds / self.model.opt.timestep)))
+        traj = Trajectory(q=np.repeat(self.q_ref[None], n, axis=0), qd=np.zeros((n, len(self.q_ref))))
+        self._execute(traj, monitor, None, watch)
+
+    def _execute(self, traj: Trajectory, monitor: _Monitor | None, stop: Callable[[], bool] | None = None, watch: int | None = None) -> None:
+        m, d = self.model, self.data
+        ctrl = traj.q + traj.qd * self.ff_gain
+        jacp = np.zeros((3, m.nv))
+        for k in range(traj.duration_steps):
+            d.ctrl[self.arm_act] = ctrl[k]
+            self.q_ref = traj.q[k]
+            held = self.suction.held
+            if held is None:
+                self.payload = None  # the vacuum switch tells the controller the cup is empty
+            if self.payload is not None and self.config.robot.gravity_compensation:
+                pos, rot = d.site_xpos[self.tcp_site], d.site_xmat[self.tcp_site].reshape(3, 3)
+                mujoco.mj_jac(m, d, jacp, None, pos + rot @ self.payload.com, self.suction.tool_body)
+                d.qfrc_applied[self.arm_vadr] = -jacp[:, self.arm_vadr].T @ (self.payload.mass * m.opt.gravity)
+            else:
+                d.qfrc_applied[self.arm_vadr] = 0.0
+            tcp = d.site_xpos[self.tcp_site]
+            x, y, z = tcp[0], tcp[1], tcp[2]
+            mujoco.mj_step(m, d)
+            self.tcp_path_m += math.sqrt((tcp[0] - x) ** 2 + (tcp[1] - y) ** 2 + (tcp[2] - z) ** 2)
+            self.wrist.step()
+            if held is not None:
+                self.suction.track_load()
+            for observer in self.on_step:
+                observer()
+            if watch is not None and monitor is not None:
+                v = self.box_vadr[watch]
+                monitor.speeds.append(float(np.linalg.norm(d.qvel[v : v + 3])))
+            if monitor is not None and held is not None:
+                if k % MONITOR_EVERY == 0 and self._held_touches(held):
+                    for name, force in self.box_contacts(held):
+                        if name != self.names.cup_geom and force > monitor.max_force:
+                            monitor.max_force, monitor.max_force_with = force, name
+                pull, moment = self.suction.load
+                monitor.max_pull = max(monitor.max_pull, pull)
+                monitor.max_moment = max(monitor.max_moment, moment if pull > 0 else 0.0)
+                why = self.suction.check_hold()
+                if why:
+                    monitor.dropped = self.last_drop = f"box {held}: {why}"
+                    return
+            if stop is not None and stop():  # guarded move: stop where the arm is, do not push on
+                self.stopped_at = d.time
+                self.q_ref = d.qpos[self.arm_qadr].copy()
+                d.ctrl[self.arm_act] = self.q_ref
+                return
+
+    def _region_of(self, pos: np.ndarray) -> str:
+        centres = regions(self.config)
+        return min(centres, key=lambda r: float(np.linalg.norm(centres[r] - pos[:2])))
+
+    @staticmethod
+    def _unwrap_near(q: np.ndarray, ref: np.ndarray) -> np.ndarray:
+        """Same pose, joint angles shifted by 2 pi where that is closer to `ref`, unless that
+        leaves less than `UNWRAP_MARGIN` to the +-2 pi range: a joint parked at its limit
+        cannot follow the next Cartesian segment past it (a base wound to -2 pi over the
+        source bin could not descend there)."""
+        out = q.copy()
+        for j in range(len(q)):
+            k = np.round((ref[j] - q[j]) / (2 * np.pi))
+            if abs(q[j] + 2 * np.pi * k) <= 2 * np.pi - UNWRAP_MARGIN:
+                out[j] = q[j] + 2 * np.pi * k
+        return out

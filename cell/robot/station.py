@@ -1,0 +1,76 @@
+"""The held box (or the empty cup) shown to the up-looking station camera; the arm parked there."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from cell.robot.execution import UNWRAP_MARGIN, Execution, _Monitor
+from cell.robot.motion import TcpPose, time_scale
+from cell.scene.bins import source_interior
+
+RIDER_ACCEL = 2.0  # m/s^2: under half of what cardboard's friction (0.5 g) holds on a carried box's top
+
+
+class Station(Execution):
+    """Moves to the station (a part of `cell.sim.Cell`): out of the source bin by the base joint
+    alone, then over the camera at the station's transfer height."""
+
+    transfer_z: dict[str, float]
+
+    def present_at_station(self, lower_m: float = 0.0) -> TcpPose:
+        """Hold the box (or the empty cup, `lower_m` below the usual height) over the up-looking
+        camera; returns the TCP pose there (known to the cell).
+
+        If the cup lets go on the way, `held` is None afterwards and `last_drop` says why."""
+        mon = _Monitor()
+        pose = self._to_station(mon, lower_m)
+        self._hold(self.config.motion.station_dwell, mon)
+        return pose
+
+    def _to_station(self, monitor: _Monitor | None, lower_m: float = 0.0) -> TcpPose:
+        cam = self.config.cameras.station
+        pose = TcpPose(np.array([cam.pos[0], cam.pos[1], self.transfer_z["station"] - lower_m]), 0.0)
+        self._leave_source(pose.pos[:2], monitor)
+        failure = self._transfer(pose, "station", monitor=monitor)
+        if failure:
+            raise RuntimeError(f"measurement station unreachable: {failure}")  # checked at construction
+        return pose
+
+    def _leave_source(self, toward_xy: np.ndarray, monitor: _Monitor | None) -> None:
+        """From over the source bin, turn the arm's base joint alone until the TCP faces
+        `toward_xy`: the arm and what it carries turn rigidly about the vertical base axis,
+        at the height they are. A joint-space transfer straight from over the pile sagged
+        8-11 cm on its way, and a box hanging under the cup swept a box off the top of the
+        heap over the rim (4 of 31 episodes); a straight line out at that height reconfigured
+        the arm and swung the box into it. No turn if the TCP is not over the bin, or if the
+        base joint would pass its range."""
+        pos = self.tcp_pose()[0]
+        lo, hi = source_interior(self.config)
+        margin = self.catalog.max_edge / np.sqrt(2.0) + self.config.motion.clearance  # a held box's reach
+        if np.any(pos[:2] < lo - margin) or np.any(pos[:2] > hi + margin):
+            return
+        base = np.array(self.config.robot.base_pos[:2], dtype=float)
+        heading = lambda xy: float(np.arctan2(xy[1] - base[1], xy[0] - base[0]))  # noqa: E731
+        turn = (heading(toward_xy) - heading(pos[:2]) + np.pi) % (2 * np.pi) - np.pi
+        axis = self.data.xaxis[self.model.joint(self.names.arm_joints[0]).id]
+        if abs(axis[2]) < 0.999:  # an arm whose first joint is no vertical base joint
+            return
+        q = self.q_ref.copy()
+        q[0] += turn * np.sign(axis[2])
+        if abs(q[0]) > 2 * np.pi - UNWRAP_MARGIN:
+            return
+        # gently: a box riding on the carried one (it lay on it in the pile) stays on while the
+        # TCP's acceleration, tangential and centripetal, stays under RIDER_ACCEL (at the arm's
+        # full 12 rad/s^2 the turn threw riders over the rim, 5 of 100 episodes)
+        radius = max(float(np.linalg.norm(pos[:2] - base)), 0.1)
+        gentle = dataclasses.replace(self.config.motion, max_joint_speed=min(self.config.motion.max_joint_speed, np.sqrt(RIDER_ACCEL / radius)),
+                                     max_joint_accel=min(self.config.motion.max_joint_accel, RIDER_ACCEL / radius))
+        self._execute(time_scale([self.q_ref, q], self.model.opt.timestep, gentle), monitor)
+
+    def park(self) -> None:
+        """Move the arm over the measurement station, out of both overhead cameras' views:
+        after a pick that did not end with a box on its way, the next look at the source
+        bin must see the pile, not the arm above it."""
+        self._to_station(None)
