@@ -14,6 +14,7 @@ import argparse
 import cProfile
 import functools
 import importlib
+import inspect
 import pstats
 import sys
 import time
@@ -47,7 +48,7 @@ STAGES = [
     ("perception.heightmap", "build_heightmap", "perception: packing heightmap"),
     ("policy.observation", "build_observation", "planning: EMS + observation"),
     ("policy.gopt_agent", "GOPTPolicy.select", "planning: GOPT network"),
-    ("cell.episode", "Episode.plan", "planning: support and fit"),
+    ("cell.episode", "Episode.planning", "planning: support and fit"),
     ("cell.ground_truth", "true_heightmap", "judge and record"),
     ("cell.failures", "judge_placed", "judge and record"),
     ("cell.ground_truth", "fits_on_truth", "judge and record"),
@@ -75,6 +76,20 @@ class Timers:
         self.setup = 0
 
     def wrap(self, fn, stage: str, qualname: str):
+        if inspect.isgeneratorfunction(fn):  # a step that asks the policy: each stretch between its questions
+            resume = self.wrap(lambda steps, answer: steps.send(answer), stage, qualname)
+
+            @functools.wraps(fn)
+            def timed_steps(*args, **kwargs):
+                steps, answer = fn(*args, **kwargs), None
+                while True:
+                    try:
+                        question = resume(steps, answer)
+                    except StopIteration as done:
+                        return done.value
+                    answer = yield question
+            return timed_steps
+
         @functools.wraps(fn)
         def timed(*args, **kwargs):
             self.setup += qualname == SETUP

@@ -436,7 +436,30 @@ class VideoOutput:
     settings: VideoSettings = VideoSettings()
 
 
-class EpisodeRecorder:
+class CellFrames:
+    """The video's frame of the cell now (`frame()`): both views composed with the text overlay
+    (`composer.lines`) and the plan's insets (`set_plan`); what `render()` of the env returns."""
+
+    def __init__(self, cell: Any, settings: VideoSettings, camera: str = "overview") -> None:
+        self.cell, self.data, self.settings = cell, cell.data, settings
+        self.composer = FrameComposer(settings)
+        bin_camera = frame_bin_camera(cell.model, cell.config, settings)
+        self._renderer = CellViewRenderer(cell.model, settings, bin_camera, overview=camera, box_geoms=cell.box_geoms)
+
+    def set_plan(self, depth: np.ndarray, heightmap: np.ndarray, bin_height: int, ems_raw: np.ndarray,
+                 chosen: tuple[int, int, int, int] | None) -> None:
+        width = self.composer.heightmap_width(heightmap.shape)
+        inset = heightmap_inset(heightmap, bin_height, ems_raw, chosen, width)
+        self.composer.set_insets(depth, inset)
+
+    def frame(self) -> np.ndarray:
+        return self.composer.compose(self._renderer.render(self.data))
+
+    def close(self) -> None:
+        self._renderer.close()
+
+
+class EpisodeRecorder(CellFrames):
     """Films an episode while physics runs: one frame every `speed / fps` simulated s.
 
     The cell steps physics inside its own motion code, so frames are taken from its
@@ -444,11 +467,7 @@ class EpisodeRecorder:
     """
 
     def __init__(self, cell: Any, output: VideoOutput, camera: str = "overview") -> None:
-        self.cell, self.data, self.settings = cell, cell.data, output.settings
-        self.composer = FrameComposer(output.settings)
-        bin_camera = frame_bin_camera(cell.model, cell.config, output.settings)
-        self._renderer = CellViewRenderer(cell.model, output.settings, bin_camera, overview=camera,
-                                          box_geoms=cell.box_geoms)
+        super().__init__(cell, output.settings, camera)
         self._writer = VideoWriter(output.path, output.settings)
         self._period = output.settings.speed / output.settings.fps
         self._next = float(cell.data.time)
@@ -457,15 +476,9 @@ class EpisodeRecorder:
     def frames(self) -> int:
         return self._writer.frames
 
-    def set_plan(self, depth: np.ndarray, heightmap: np.ndarray, bin_height: int, ems_raw: np.ndarray,
-                 chosen: tuple[int, int, int, int] | None) -> None:
-        width = self.composer.heightmap_width(heightmap.shape)
-        inset = heightmap_inset(heightmap, bin_height, ems_raw, chosen, width)
-        self.composer.set_insets(depth, inset)
-
     def capture(self) -> None:
         """One frame now (also used for stills between motions)."""
-        self._writer.write(self.composer.compose(self._renderer.render(self.data)))
+        self._writer.write(self.frame())
 
     def _on_step(self) -> None:
         if self.data.time + 1e-9 >= self._next:
@@ -478,7 +491,7 @@ class EpisodeRecorder:
 
     def __exit__(self, exc_type: Any, *exc: object) -> None:
         self.cell.on_step.remove(self._on_step)
-        self._renderer.close()
+        self.close()
         self._writer.close(ok=exc_type is None)
 
 

@@ -94,7 +94,7 @@ def _lying(ep: episode.Episode, box: int, up: int, along) -> np.ndarray:
 @pytest.mark.parametrize("stick_across", [True, False])
 def test_a_box_lying_across_the_picked_one_is_seen_coming_along_and_put_back(tmp_path, monkeypatch, stick_across):
     ep = _episode(tmp_path, stick_across)
-    monkeypatch.setattr(episode, "PICK_ATTEMPTS", 1)  # one pick: what the look says of it
+    monkeypatch.setattr(episode.picking, "PICK_ATTEMPTS", 1)  # one pick: what the look says of it
     monkeypatch.setattr(ep, "measure_held", lambda: (None, "", ""))  # no trip to the station
     try:
         box, _, why = ep.pick_and_measure()
@@ -114,7 +114,7 @@ def test_a_box_lying_across_the_picked_one_is_seen_coming_along_and_put_back(tmp
 @pytest.mark.parametrize("look_again", [True, False])
 def test_a_box_the_arm_hides_is_seen_from_over_the_nadir_and_put_back(tmp_path, monkeypatch, look_again):
     ep = _hidden_episode(tmp_path)
-    monkeypatch.setattr(episode, "PICK_ATTEMPTS", 1)
+    monkeypatch.setattr(episode.picking, "PICK_ATTEMPTS", 1)
     monkeypatch.setattr(ep, "measure_held", lambda: (None, "", ""))
     carry = dataclasses.replace(ep.perception.carry, look_again=look_again)
     monkeypatch.setattr(ep, "perception", dataclasses.replace(ep.perception, carry=carry))

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-EXAMPLES = ("one_episode", "small_sweep", "pick_place")
+EXAMPLES = ("one_episode", "small_sweep", "pick_place", "gym_plugin_policy")
 SPARSE_PILE = "[pile]\nmin_boxes = 8\nfill_ratio = 0.0\n"
 TINY = ["--max-items", "1", "--policy", "bestfit", "--noise", "none"]
 
@@ -75,3 +75,12 @@ def test_pick_place():
     r = example("pick_place", "--cycles", "1")
     assert r.returncode == 0, r.stderr
     assert "placed 1/1" in r.stdout
+
+
+@pytest.mark.slow
+def test_gym_plugin_policy(sparse, tmp_path):
+    """The corner plug-in through the Gymnasium env: two steps, two boxes placed, the frame saved."""
+    frame = tmp_path / "frame.png"
+    r = example("gym_plugin_policy", "--config", sparse, "--steps", "2", "--noise", "none", "--frame", str(frame))
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.count(": box ") == 2 and "true utilization" in r.stdout and frame.stat().st_size > 0

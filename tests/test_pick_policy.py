@@ -42,8 +42,8 @@ def stand_in(monkeypatch):
         failed.append(picked.face)
         return True
 
-    monkeypatch.setattr(episode, "choose_pick", choose)
-    monkeypatch.setattr(episode, "pile_top", lambda *a, **k: None)  # the stand-in sees no frame
+    monkeypatch.setattr(episode.picking, "choose_pick", choose)
+    monkeypatch.setattr(episode.picking, "pile_top", lambda *a, **k: None)  # the stand-in sees no frame
     ep.look = lambda camera: None
     ep.cell.can_reach = lambda *a, **k: True
     ep.tube_clear = lambda frame, cup: None  # nor a pile for the tool to meet

@@ -38,17 +38,23 @@ MODEL_FIELDS = {"body_mass", "body_inertia", "body_ipos", "geom_size"}
 
 # (module, function) -> why it may read the truth: judging and recording only
 ALLOWED = {
-    ("cell/episode.py", "Episode.step"):
-        "records the item (true size, payload, pose, heightmap error) and judges the placement",
-    ("cell/episode.py", "Episode.pick"): "records the peak cup load lifting the box out (the seal's physics)",
-    ("cell/episode.py", "Episode.put_back"): "counts a put-back that met something hard (dangerous operations)",
-    ("cell/episode.py", "Episode.look_at_bin"): "the true heightmap beside the map: its under-read, for the record",
-    ("cell/episode.py", "Episode.box_to_pack"): "judges a no_fit end on the true surface (false_no_fit)",
+    ("cell/episode/core.py", "Episode.item_steps"):
+        "reads the box in hand and the placed boxes for the record and the judges (true size, payload, poses)",
+    ("cell/episode/judge.py", "EpisodeJudging.judge_item"): "judges the placement and its neighbours on the truth",
+    ("cell/episode/recording.py", "EpisodeRecording.item_record"):
+        "records the item (true size, payload, settled pose, heightmap error, peak contact force)",
+    ("cell/episode/placing.py", "EpisodePlacing.place_chosen"):
+        "counts the way back up from a slot found taken as a carrying move (dangerous operations)",
+    ("cell/episode/picking.py", "EpisodePicking.pick"): "records the peak cup load lifting the box out (the seal's physics)",
+    ("cell/episode/picking.py", "EpisodePicking.put_back"): "counts a put-back that met something hard (dangerous operations)",
+    ("cell/episode/sensing.py", "EpisodeSensing.look_at_bin"): "the true heightmap beside the map: its under-read, for the record",
+    ("cell/episode/core.py", "Episode.box_to_pack"): "judges a no_fit end on the true surface (false_no_fit)",
     ("cell/staging.py", "Shelf.set_down"): "counts a staging set-down that met something hard (dangerous operations)",
     ("cell/staging.py", "Shelf.put_back"): "counts a put-back that met something hard (dangerous operations)",
-    ("cell/episode.py", "Episode.record"): "the record: true utilization, boxes lost, MuJoCo's warnings",
-    ("cell/episode.py", "Episode.show_status"): "the video's text overlay (true utilization)",
-    ("cell/episode.py", "Episode.judge_lost"): "judges boxes that left the source bin other than in the cup",
+    ("cell/episode/recording.py", "EpisodeRecording.record"): "the record: true utilization, boxes lost, MuJoCo's warnings",
+    ("cell/episode/judge.py", "EpisodeJudging.show_status"): "the video's text overlay (true utilization)",
+    ("cell/episode/judge.py", "EpisodeJudging.judge_lost"): "judges boxes that left the source bin other than in the cup",
+    ("cell/episode/env.py", "PickAndPackEnv.step"): "the env's reward: the true volume fraction the step added",
     ("cell/video.py", "CellViewRenderer"): "films the scene: the packing bin's box outlines from the true geoms",
     ("cell/export.py", "scene_xml"): "`gopt-cell scene`: writes the scene as it stands (the boxes' true poses)",
     ("cell/ideal.py", "run_cycles"): "ideal sensing (tests, `bench cell`): picks and places from the truth by design",
@@ -60,7 +66,7 @@ ALLOWED = {
 }
 WHOLE_CLASSES = {name for _, name in ALLOWED if "." not in name and name[0].isupper()}
 # what a truth read inside an allowed function may go into: the judges and recorders themselves
-JUDGING_METHODS = {"carried", "show_status", "judge_lost", "record"}
+JUDGING_METHODS = {"carried", "show_status", "judge_lost", "record", "judge_item", "item_record"}
 # the simulator (the cell and the robot's moves under physics, whose monitors judge them), the judges, the scene, configs
 SIMULATOR = ("cell/sim.py", "cell/robot/execution.py", "cell/robot/picking.py", "cell/robot/placing.py",
              "cell/robot/station.py")
@@ -68,7 +74,7 @@ SKIPPED = (*SIMULATOR, "cell/ground_truth.py", "cell/failures.py", "cell/scene/"
            "cell/episode_config.py", "cell/perception_config.py")
 # the noise generator's settings (perception/noise.py): the sensors' simulation, never the cell's knowledge
 NOISE_FIELDS = {f.name for f in dataclasses.fields(NoiseConfig)}
-DECISION_MODULES = ("cell/episode.py", "cell/calibrate.py", "cell/planning/", "cell/robot/payload.py")
+DECISION_MODULES = ("cell/episode/", "cell/calibrate.py", "cell/planning/", "cell/robot/payload.py")
 
 
 def cell_modules() -> list[str]:
@@ -285,7 +291,7 @@ def test_no_decision_code_reads_the_noise_generators_settings():
     """The adaptive clearance sizes from the cell's calibration (`gopt-cell calibrate`), not from
     the noise profile's sigmas: no `noise.cfg`, no NoiseConfig field, no NoiseConfig."""
     paths = [p for p in cell_modules() if p.startswith(DECISION_MODULES)]
-    assert "cell/episode.py" in paths and "cell/planning/clearance.py" in paths
+    assert "cell/episode/core.py" in paths and "cell/planning/clearance.py" in paths
     for path in paths:
         tree = ast.parse((ROOT / path).read_text(encoding="utf-8"))
         reads = [f"{ast.unparse(n)} at line {n.lineno}" for n in ast.walk(tree) if isinstance(n, ast.Attribute)

@@ -1,0 +1,160 @@
+"""The pick side of an episode: candidate faces in tier order, one retry policy, put-backs, the item's attempts."""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from cell.episode_config import to_cells
+from cell.failures import OUTCOME_KINDS
+from cell.records import Failure
+from perception.camera import DepthFrame
+from perception.measure import BoxMeasurement
+from perception.picking import PickTarget, Tier, choose_pick, pile_top
+
+# attempts for one item (a face tried, an approach refused, a box put back unmeasured) before the
+# pile counts as unpickable: a tote of 30-40 boxes shows more faces (8 ended seed 4 of the
+# 2026-12-23 run after eight stuck lifts on eight boxes in a row)
+PICK_ATTEMPTS = 16
+# pick failures that leave the whole face for later: stuck in the pile, out of the arm's
+# reach, a descent that met something above the face (another point on it meets it too), or
+# a lift that something came along with
+LEAVE_FACE = ("stuck", "ik", "blocked", "carried")
+RETRY_DISTANCE_M = 0.03  # a retry picks at least this far from a point that did not seal
+MAX_DETAIL = 300  # characters of perception's explanation kept in a record
+
+
+@dataclass(frozen=True)
+class Picked:
+    """Where the box in hand was picked: to put it back there, and to leave its face out after."""
+
+    point: np.ndarray  # world, the cup's point on the face
+    tool_yaw: float
+    face: tuple[np.ndarray, float]  # (face point, radius) covering the face in plan view
+
+
+class EpisodePicking:
+    """Picking a box and measuring it (a part of `Episode`): `pick_and_measure` is the loop."""
+
+    def remembered(self, failed: list[tuple[np.ndarray, float]]) -> Callable[[np.ndarray], Tier | None]:
+        """Where the cell has left faces, as `choose_pick` orders them: the latest tier of the
+        faces left for later (`self.later`) and those failed in this item (`failed`: (point,
+        radius)) that cover a world point; None for none."""
+        disks = self.later + [(p, r, Tier.FAILED) for p, r in failed]
+        return lambda point: max((t for p, r, t in disks if np.linalg.norm(point[:2] - p[:2]) <= r), default=None)
+
+    def pick_and_measure(self) -> tuple[int | None, BoxMeasurement | None, str]:
+        """Pick a box and measure it at the station: (held box, its measurement, "") or
+        (None, None, why the episode ends). The pick side's one retry policy: each attempt
+        looks at the pile and tries the first of perception's candidate faces (`choose_pick`,
+        in `Tier` order), a face that fails moves down that order (`pick`), and the item has
+        `PICK_ATTEMPTS` attempts. A box hanging too askew on the cup to be measured, or
+        standing taller than the packing bin is deep, is put back where it was and another
+        face tried, as a re-grasp."""
+        failed: list[tuple[np.ndarray, float]] = []  # (point, radius) where a pick failed in this item
+        self.attempts, went_over, why, box = [], False, "", None
+        for _ in range(PICK_ATTEMPTS):
+            frame = self.look("source")
+            top = pile_top(frame, self.source_grid, self.cell_config.bins.source.wall_thickness + self.cell.catalog.max_edge / 2)
+            if top is not None:  # transfers, and the lift out that `can_reach` checks, keep above the pile as measured now
+                self.cell.set_pile_top(top)
+            result = choose_pick(frame, self.source_grid, self.pick_config, lambda p: self.cell.can_reach(p, 0.0),
+                                 remembered=self.remembered(failed), catalog=self.pick_catalog)
+            if not result.ok:
+                return None, None, "source_empty" if not result.faces else f"unpickable: {result.reason}"
+            target = result.target
+            if target.tier == Tier.FAILED:
+                # every face seen failed in this item: the put-backs have moved the pile since,
+                # so each is tried once more (seed 4 at 0.7 cm ended here after 11 items)
+                if went_over:
+                    return None, None, f"unpickable: every face seen failed in this item, twice; the last: {why}"
+                failed.clear()
+                went_over = True
+            box, picked, kind, why = self.pick(frame, target, failed)
+            if box is not None:
+                m, kind, why = self.measure_held()
+                if not kind:
+                    self.picked = picked
+                    return box, m, ""
+            if kind != "failure":
+                self.attempts.append({"kind": kind, "tier": str(target.tier), "detail": why[:MAX_DETAIL]})
+            if kind == "failure" or (box is not None and not self.put_back(picked, failed)):
+                return None, None, "failure"
+        return None, None, why if box is not None else f"unpickable: {why}"
+
+    def pick(self, frame: DepthFrame, target: PickTarget,
+             failed: list[tuple[np.ndarray, float]]) -> tuple[int | None, Picked | None, str, str]:
+        """Pick `target`, chosen on `frame`: (held box, where, "", "") or (None, None, the
+        attempt's kind, why); kind "failure" for a drop, which ends the episode.
+
+        A face that fails moves down the candidates' order: one the tool reaches only through
+        the pile seen to `TUBE_BLOCKED`; one stuck in the pile, out of the arm's or the wrist's
+        reach, blocked or carried to `FAILED`, and to `LATER` for the next items (`self.later`,
+        until a pick there succeeds: the pile changes around it); one that did not seal is
+        tried elsewhere on it first. A face of `TUBE_BLOCKED` or after (nothing earlier is
+        left) is approached without the tube's check."""
+        err = self.noise.pick()
+        point = target.position + [err.dx, err.dy, 0.0]
+        whole_face = RETRY_DISTANCE_M + max(target.face.length, target.face.width) / 2
+        yaw = target.yaw + err.dyaw
+        checked = target.tier < Tier.TUBE_BLOCKED
+        axis = self.cell.approach(point, yaw, -target.approach, clear=self.tube_clear(frame, point) if checked else None)
+        if axis is None and checked and self.cell.approach(point, yaw, -target.approach) is not None:
+            self.later.append((target.position, whole_face, Tier.TUBE_BLOCKED))
+            return None, None, "approach", (f"the tool would meet the pile seen approaching the face at "
+                                            f"{np.round(point, 3).tolist()}; left for later")
+        if axis is None:  # a tilted face whose normal the wrist cannot follow
+            failed.append((target.position, whole_face))
+            self.later.append((target.position, whole_face, Tier.LATER))
+            return None, None, "approach", (f"the arm cannot approach the face at {np.round(point, 3).tolist()} "
+                                            "close enough to its normal")
+        outcome = self.cell.pick(-1, point, yaw, normal=axis,
+                                 look=functools.partial(self.look_after_lift, frame, target.face),
+                                 look_again_at=self.look_again_at(point, target.higher_at))
+        if outcome.ok:
+            self.pick_load = {"pull_n": round(outcome.max_pull, 3), "moment_nm": round(outcome.max_moment, 3)}
+            self.pick_tier = str(target.tier)
+            self.later = [(p, r, t) for p, r, t in self.later if np.linalg.norm(target.position[:2] - p[:2]) > r]
+            return outcome.box, Picked(point, yaw, (target.position, whole_face)), "", ""
+        if outcome.failure == "drop":
+            self.failures.append(Failure(len(self.items), "dropped", f"pick: {outcome.detail}"))
+            return None, None, "failure", ""
+        # out of reach (the box, if sealed, put back) is a face to leave out, like a stuck box
+        failed.append((target.position, whole_face if outcome.failure in LEAVE_FACE else RETRY_DISTANCE_M))
+        if outcome.failure in LEAVE_FACE:
+            self.later.append((target.position, whole_face, Tier.LATER))
+        self.cell.park()
+        return None, None, outcome.failure, outcome.detail
+
+    def measure_held(self) -> tuple[BoxMeasurement, str, str]:
+        """Measure the box in the cup at the station: (measurement, "", "") where it can be
+        packed, else (measurement, the attempt's kind, why); kind "failure" where the cup let
+        go on the way, a failure as any drop."""
+        m = self.measure()
+        if self.cell.held is None:
+            self.failures.append(Failure(len(self.items), "dropped", f"carried to the station: {self.cell.last_drop}"))
+            return m, "failure", ""
+        if m.ok:
+            self.tell_measured(m)
+        if not m.ok:
+            return m, "unmeasurable", f"unmeasurable: {m.reason}"
+        if to_cells(m.height, self.frame.cell) > self.bin_size[2]:  # a long box on its end
+            return m, "too_tall", (f"too_tall: the box stands {1000 * m.height:.0f} mm tall, the packing bin is "
+                                   f"{1000 * self.frame.inner_size[2]:.0f} mm deep")
+        return m, "", ""
+
+    def put_back(self, picked: Picked, failed: list[tuple[np.ndarray, float]]) -> bool:
+        """Put the held box back where it was picked, its face left out for this item; False
+        (a failure recorded) where that failed."""
+        failure = self.cell.put_back(picked.point, picked.tool_yaw)
+        self.carried(self.cell.put_back_force)
+        if failure:
+            kind, detail = failure
+            self.failures.append(Failure(len(self.items), OUTCOME_KINDS[kind], f"put back: {detail}"))
+            return False
+        self.cell.park()
+        failed.append(picked.face)
+        return True

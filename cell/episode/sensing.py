@@ -1,0 +1,149 @@
+"""The episode's senses: the cameras' looks (each bin, the look after a lift), the station's measurement and check."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Any, Callable
+
+import numpy as np
+
+from cell.ground_truth import SLIVER_M, true_heightmap
+from cell.robot.payload import measured_payload
+from cell.robot.placing import Grasp
+from cell.episode.recording import mm
+from perception.bin_map import build_map
+from perception.camera import DepthFrame, Pose
+from perception.carry import came_along
+from perception.heightmap import HeightmapResult, build_heightmap, close_gaps
+from perception.measure import BoxMeasurement, measure_box
+from perception.picking import TopFace
+from perception.station_check import StationCorrection, lip_centre
+from perception.temporal import expose
+from perception.tool_path import SeenSurface, tube_meets
+
+
+@dataclass(frozen=True)
+class BinView:
+    """The packing bin as one look saw it, and what the judge reads beside it."""
+
+    packing: list[DepthFrame]
+    hm: HeightmapResult
+    planned_on: np.ndarray  # the map the policy plans on (gaps closed)
+    truth: np.ndarray  # the true heightmap (judging only)
+    deep: np.ndarray  # the same of the boxes reaching more than `SLIVER_M` into a cell: under-reads are judged on it
+    memory_record: dict[str, Any] | None
+
+
+class EpisodeSensing:
+    """What the episode sees and measures (a part of `Episode`): every frame through the sensor
+    noise, the robot's own pixels filtered out where asked."""
+
+    def look(self, camera: str, self_filter: bool = False) -> DepthFrame:
+        """A depth frame from `camera`: exposures of the still scene averaged until the depth
+        noise falls to the cameras' target (each exposure with fresh sensor noise). With
+        `self_filter`, the pixels where the robot sees itself are missing."""
+        cams = self.cell_config.cameras
+        c = getattr(cams, camera)
+        scene = self.cameras.render(self.cell.data, camera, c.width, c.height)
+        frame = expose(lambda: self.noise.frame(scene), cams.exposure_target_noise_m, cams.max_exposures)
+        if not self_filter:
+            return frame
+        own = self.cameras.silhouette(self.cell.data, camera, c.width, c.height, self.cell.robot_geoms,
+                                      self.perception.carry.self_padding_px)
+        return replace(frame, depth=np.where(own, 0.0, frame.depth).astype(frame.depth.dtype))
+
+    def look_after_lift(self, before: DepthFrame, face: TopFace, moved: np.ndarray) -> str:
+        """The look down after a lift: what rose with the box in the cup since `before`, the
+        look its `face` was picked on ("" for nothing); the cup has moved it `moved` (world)
+        sideways since its first look."""
+        cup_z = float(self.cell.tcp_pose()[0][2] - self.source_grid.pose.t[2])  # from the joints
+        return came_along(before, self.look("source", self_filter=True), self.source_grid, face, cup_z,
+                          self.cell.catalog.max_edge, self.perception.carry,
+                          moved=self.source_grid.pose.R.T @ moved).reason
+
+    def tube_clear(self, frame: DepthFrame, cup: np.ndarray) -> Callable[[np.ndarray], bool] | None:
+        """Whether the tool's tube, its cup at `cup` (world) along an axis (world, from the cup
+        up), stays out of the pile `frame` saw; None with the check off."""
+        cfg = self.perception.tool_path
+        if not cfg.check:
+            return None
+        surface, tube = SeenSurface(frame, self.source_grid, cfg.cell_m), self.cell.tube()
+        return lambda axis: tube_meets(surface, cup, axis, tube, cfg) < cfg.min_points
+
+    def look_again_at(self, cup: np.ndarray, higher_at: np.ndarray | None) -> np.ndarray | None:
+        """Where (world xy) to hold a box picked at `cup` for a second look, with something
+        higher against its face at `higher_at`: `again_offset_m` from the source camera's
+        nadir, on the side away from it; None for no second look."""
+        carry = self.perception.carry
+        if higher_at is None or not carry.look_again:
+            return None
+        side = np.asarray(higher_at[:2]) - np.asarray(cup[:2])
+        nadir = np.asarray(self.cell_config.cameras.source.pos[:2], dtype=float)
+        return nadir - carry.again_offset_m * side / max(float(np.linalg.norm(side)), 1e-9)
+
+    def look_into_packing_bin(self) -> list[DepthFrame]:
+        """A frame from each packing-bin camera (`cameras.packing_views`), fused by the heightmap."""
+        return [self.look(name) for name in self.cell_config.cameras.packing_views]
+
+    def look_at_bin(self) -> BinView | str:
+        """The packing cameras' look fused into the map (with the placement memory where on), or
+        why the episode ends (`no_heightmap`)."""
+        packing = self.look_into_packing_bin()
+        memory_record = None
+        if self.heightmap_config.memory:  # the frames fused with the robot's placement memory (perception.bin_map)
+            mapped = build_map(packing, self.grid, self.memory, self.heightmap_config)
+            hm, self.memory, memory_record = mapped.heightmap, mapped.memory, mapped.record()
+        else:
+            hm = build_heightmap(packing, self.grid, self.heightmap_config)
+        if not hm.ok:
+            return f"no_heightmap: {hm.reason}"
+        truth = true_heightmap(self.cell.true_boxes(), self.frame)
+        deep = true_heightmap(self.cell.true_boxes(), self.frame, SLIVER_M)
+        if memory_record is not None:  # judging: how far the map reads below the truth (beyond its rounding)
+            memory_record["under_max_mm"] = mm(max(0.0, -float((hm.heightmap * self.frame.cell - deep).min())
+                                                    - hm.round_margin_m))
+        planned_on = close_gaps(hm.heightmap, self.heightmap_config.close_gaps_cells, self.bin_size[2])
+        return BinView(packing, hm, planned_on, truth, deep, memory_record)
+
+    def check_station(self) -> None:
+        """The empty cup shown to the station camera as far from it as a box face is measured
+        (the usual height) and as near (lowered by the largest box edge): where it sees the lip's
+        centre is its calibration's error at those distances (`perception.station_check`). Where
+        it sees too little of the lip, offsets stay as measured and the record says why."""
+        cam_z, looks = self.cell_config.cameras.station.pos[2], []
+        for lower in (self.cell.catalog.max_edge, 0.0):
+            self.cell.present_at_station(lower)
+            pos, rot = self.cell.tcp_pose()
+            centre = lip_centre(self.look("station"), Pose(rot, pos), self.cell_config.suction.cup_diameter / 2)
+            if centre is None:
+                self.station_check = {"failed": f"the station camera saw too little of the cup's lip "
+                                                f"{1000 * (pos[2] - cam_z):.0f} mm away"}
+                return
+            looks.append((pos[2] - cam_z, centre))
+        self.station = StationCorrection.from_looks(*looks)
+        self.station_check = {"shift_mm": [mm(v) for v in self.station.shift],
+                              "tilt_mm_per_m": [mm(v) for v in self.station.tilt]}
+
+    def tell_measured(self, m: BoxMeasurement) -> None:
+        """The controller told the measured box's payload (cell.robot.payload)."""
+        self.cell.tell_payload(measured_payload(self.cell.catalog, self.cell_config.pile.density,
+                                                (m.length, m.width, m.height), m.offset))
+
+    def grasp(self, m: BoxMeasurement) -> Grasp:
+        """The box in the cup as the station measured it; measure_box's yaw is in the cup's xy
+        plane, whose y axis is the world's yaw - 90 deg."""
+        return Grasp(offset=np.array([m.offset[0], m.offset[1], m.height]), yaw=-m.yaw, footprint=(m.length, m.width))
+
+    def measure(self) -> BoxMeasurement:
+        self.cell.present_at_station()
+        pos, rot = self.cell.tcp_pose()  # the robot knows its TCP from its joint encoders
+        self.station_tcp = pos
+        m = measure_box(self.look("station"), Pose(rot, pos), self.perception.measure)
+        if not (m.ok and self.station):
+            return m
+        error = self.station.at(self.face_distance(m))
+        return replace(m, offset=m.offset - error[:2], height=m.height - error[2])
+
+    def face_distance(self, m: BoxMeasurement) -> float:
+        """From the station camera to the bottom face of the box it measured (m)."""
+        return self.station_tcp[2] - m.height - self.cell_config.cameras.station.pos[2]
