@@ -32,8 +32,15 @@ a still pile nearly free. Transfers keep the carried box `motion.clearance` abov
 and the pile: over the packing bin from the box's measured height below the cup (the grasp
 `place` is given), over the source bin and to the station, where the box is not measured yet,
 from the catalog's longest edge (`transfer_z`, over the source bin from the pile's top as the
-overhead camera measures it, `set_pile_top`). `check_reach` is what the cell checks of the
-arm's reach at construction (`region_seeds`, no pile needed): the CLI runs it when the config loads.
+overhead camera measures it, `set_pile_top`). `cell.robot.reach.check_reach` is what the cell
+checks of the arm's reach at construction (`region_seeds`, no pile needed): the CLI runs it
+when the config loads.
+
+`Cell` is composed by concept: `cell.scene.truth.SceneTruth` (the true boxes and contacts, read
+only to judge and to record), `cell.ideal.IdealSensing` (the truth as perfect senses, for tests
+and `run_cycles`), and the robot's tasks in `cell.robot`: `picking.Picking`, `station.Station`,
+`placing.Placing`, on `execution.Execution` (trajectories, guarded moves, the hold monitors).
+Each bin's geometry is `cell.scene.bins`.
 """
 
 from __future__ import annotations

@@ -44,7 +44,7 @@ class Plan:
 
 @dataclass(frozen=True)
 class Choice:
-    """The policy's plan for one measured box on the map (`Episode.choose`)."""
+    """The policy's plan for one measured box on the map (`EpisodePlacing.choosing`)."""
 
     obs: Observation
     plan: Plan | None  # None: it fits nowhere
