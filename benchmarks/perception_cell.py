@@ -17,20 +17,20 @@ from cell.config import CellConfig
 from cell.ground_truth import true_heightmap
 from cell.scene import bins
 from cell.sim import Cell
-from perception.camera import DepthFrame, Pose
+from perception.camera import DepthFrame
 from perception.heightmap import BinGrid
 
 PARK_XY = (-1.6, 1.6)  # boxes taken out of the cell wait on the floor here, in a row
 
 
 def packing_grid(cell: Cell) -> BinGrid:
-    fr = cell.packing_bin_frame()
-    return BinGrid(Pose(np.eye(3), fr.origin), tuple(fr.inner_size), fr.cell)
+    """The packing bin as the episode sees it (`cell.scene.bins.bin_grid`)."""
+    return bins.bin_grid(cell.config, "packing")
 
 
 def source_grid(cell: Cell) -> BinGrid:
-    """The source bin as the episode sees it (`cell.scene.bins.source_grid`)."""
-    return bins.source_grid(cell.config)
+    """The source bin as the episode sees it (`cell.scene.bins.bin_grid`)."""
+    return bins.bin_grid(cell.config, "source")
 
 
 def render(cell: Cell, renderer: CameraRenderer, camera: str) -> DepthFrame:

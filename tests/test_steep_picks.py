@@ -13,7 +13,7 @@ import pytest
 
 from cell.cameras import CameraRenderer
 from cell.config import CellConfig
-from cell.scene.bins import source_grid
+from cell.scene.bins import bin_grid
 from cell.sim import Cell
 from perception.picking import choose_pick
 
@@ -77,7 +77,7 @@ def leaning_pile(config: CellConfig) -> Cell:
 
 def _source_view(cell: Cell, config: CellConfig):
     """The overhead source frame (ideal sensing), its bin grid and the cell's pick settings, as `Episode` builds them."""
-    src, grid = config.bins.source, source_grid(config)
+    src, grid = config.bins.source, bin_grid(config, "source")
     cam = config.cameras.source
     renderer = CameraRenderer(cell.model)
     try:

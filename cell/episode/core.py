@@ -36,13 +36,11 @@ from cell.planning.clearance import PlacedBox
 from cell.planning.futures import future_item_cells
 from cell.records import Failure
 from cell.failures import OUTCOME_KINDS
-from cell.scene.bins import source_grid
+from cell.scene.bins import bin_grid
 from cell.sim import Cell
 from cell.staging import AGAIN, Shelf
-from cell.video import EpisodeRecorder
+from cell.video import CellFrames
 from perception.bin_map import RememberedBox
-from perception.camera import Pose
-from perception.heightmap import BinGrid
 from perception.measure import BoxMeasurement
 from perception.noise import SensorNoise, noise_profile
 from perception.picking import Tier
@@ -88,9 +86,8 @@ class Episode(EpisodeSensing, EpisodePicking, EpisodePlacing, EpisodeJudging, Ep
         self.cell = Cell(cell_config, seed=cfg.seed)
         self.cameras = CameraRenderer(self.cell.model)
         self.frame = self.cell.packing_bin_frame()
-        self.grid = BinGrid(Pose(np.eye(3), self.frame.origin), tuple(self.frame.inner_size), self.frame.cell)
+        self.grid, self.source_grid = bin_grid(cell_config, "packing"), bin_grid(cell_config, "source")
         src, bins = cell_config.bins.source, cell_config.bins
-        self.source_grid = source_grid(cell_config)
         # the rim band perception registers each frame on is that bin's own wall
         self.pick_config = replace(self.perception.picking, rim_wall_m=src.wall_thickness,
                                    cup_radius_m=cell_config.suction.cup_diameter / 2)
@@ -114,7 +111,7 @@ class Episode(EpisodeSensing, EpisodePicking, EpisodePlacing, EpisodeJudging, Ep
         self.memory: list[RememberedBox] = []
         self.items: list[dict[str, Any]] = []
         self.failures: list[Failure] = []
-        self.recorder: EpisodeRecorder | None = None
+        self.recorder: CellFrames | None = None  # the video's frames (an EpisodeRecorder where filmed)
         self.pick_load: dict[str, float] = {}  # peak cup load lifting the item in hand out of the pile
         self.pick_tier = ""  # the tier of the face the item in hand was picked by (perception.picking.Tier)
         self.lost: set[int] = set()  # boxes found in neither bin (judged after every item)

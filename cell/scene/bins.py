@@ -33,10 +33,10 @@ class BinFrame:
 
 
 def packing_bin_frame(config: CellConfig) -> BinFrame:
-    b = config.bins.packing
-    inner = np.array(b.inner_size)
-    origin = np.array([b.center_xy[0] - inner[0] / 2, b.center_xy[1] - inner[1] / 2, config.bins.table_height + b.floor_thickness])
-    return BinFrame(origin=origin, inner_size=inner, cell=config.bins.grid_cell, grid=config.bins.grid_size())
+    """The planner's grid in the packing bin: its inner frame in cells of `bins.grid_cell`."""
+    inner = np.array(config.bins.packing.inner_size)
+    return BinFrame(origin=bin_origin(config, "packing"), inner_size=inner, cell=config.bins.grid_cell,
+                    grid=config.bins.grid_size())
 
 
 def bin_origin(config: CellConfig, name: str) -> np.ndarray:
@@ -52,12 +52,13 @@ def source_interior(config: CellConfig) -> tuple[np.ndarray, np.ndarray]:
     return lo, lo + np.array(b.inner_size[:2])
 
 
-def source_grid(config: CellConfig) -> BinGrid:
-    """The source bin as perception sees it: its inner frame at the planner's grid pitch."""
+def bin_grid(config: CellConfig, name: str) -> BinGrid:
+    """Bin `name` ("source" or "packing") as perception sees it: its inner frame, at the planner's grid pitch."""
     from perception.camera import Pose
     from perception.heightmap import BinGrid
 
-    return BinGrid(Pose(np.eye(3), bin_origin(config, "source")), config.bins.source.inner_size, config.bins.grid_cell)
+    return BinGrid(Pose(np.eye(3), bin_origin(config, name)), tuple(getattr(config.bins, name).inner_size),
+                   config.bins.grid_cell)
 
 
 def over_bin(config: CellConfig, name: str, p: np.ndarray) -> bool:
