@@ -34,6 +34,13 @@ def inflated(length_m: float, buffer_cm: float, mode: str) -> float:
     return length_m + (2.0 if mode == "per_side" else 1.0) * buffer_cm / 100.0
 
 
+def clearance_per_side(buffer_cm: float, mode: str) -> float:
+    """The least clearance a fixed buffer leaves each side of a box in its planned cells, in
+    metres (rounding up to cells only adds to it); 0 for the adaptive buffer (its margins
+    depend on each side's neighbour)."""
+    return 0.0 if mode == ADAPTIVE else (inflated(0.0, buffer_cm, mode) / 2.0)
+
+
 def to_cells(length_m: float, cell: float) -> int:
     """A measured length in whole grid cells, rounded up (only float noise on an exact multiple is forgiven)."""
     return int(math.ceil(length_m / cell - CELL_TOL))

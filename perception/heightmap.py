@@ -115,6 +115,12 @@ class HeightmapConfig:
     # the placement memory (perception.bin_map): hidden cells the robot's own placements
     # explain read the memory's surface, not the occlusion bound (off: the bound alone; on,
     # the paper's cell packed 48.3 % at 0.7 cm against 42.6 %, docs/bin-map.md)
+    # points this close to a cell's sides are left out of its reading: a surface reaching less
+    # than this into a cell (a neighbour's top edge seen a view's sideways calibration offset
+    # too far, at 0.7 cm the most common over-read, docs/bin-map.md) leaves it free. Below the
+    # judge's 2 mm sliver (cell.ground_truth.SLIVER_M); the episode uses at most half the
+    # buffer's clearance per side, so a box planned beside such a sliver still clears it (0 at 0 cm)
+    edge_sliver_m: float = within(0.0015, "[0, 0.002]")
     memory: bool = True
     memory_margin_m: float = within(0.0005, "[0, 0.05]")  # a remembered footprint grown by this (placement error; boxes stand about 1 mm inside cell boundaries, a wider margin spills onto a ring of cells)
     memory_top_margin_m: float = within(0.003, "[0, 0.05]")  # an unseen remembered top raised by this
@@ -177,14 +183,24 @@ def _invalid(grid: BinGrid, reason: str) -> HeightmapResult:
 
 
 @njit(cache=True, nogil=True)
-def _bin_and_shadow(xyz, steep, cam, cell, L, W, margin, z_max, edge_step, missing_px):  # pragma: no cover - compiled
+def _counts(fx, fy, ix, iy, cell, L, W, sliver):  # pragma: no cover - compiled
+    """Whether a point at (fx, fy) inside cell (ix, iy) counts for it: not within `sliver` of a
+    side two inner cells share (the cells along the walls see only the strip inside the wall
+    band: all of it counts)."""
+    ring = ix == 0 or ix == L - 1 or iy == 0 or iy == W - 1
+    return ring or (sliver <= fx <= cell - sliver and sliver <= fy <= cell - sliver)
+
+
+@njit(cache=True, nogil=True)
+def _bin_and_shadow(xyz, steep, cam, cell, L, W, margin, z_max, edge_step, missing_px, sliver):  # pragma: no cover - compiled
     """Per-cell max height of top-surface points, and per-cell max height of the rays
     extended past occluding edges (a pixel above a 4-neighbour by `edge_step`, or next
     to a missing one). Next to a missing pixel the real edge may lie further out (the
     pixels at a step are the ones a sensor drops): the ray then starts `missing_px`
     pixel steps further that way on the same surface, which raises it over the shadow.
     Rays are sampled every quarter cell; a segment's end cells get the height at its
-    start, an upper bound of the ray over the segment."""
+    start, an upper bound of the ray over the segment. A point within `sliver` of a cell's
+    side (`_counts`) gives that cell neither its height nor its ray's start."""
     h, w = steep.shape
     measured = np.full((L, W), -np.inf)
     shadow = np.full((L, W), -np.inf)
@@ -204,7 +220,8 @@ def _bin_and_shadow(xyz, steep, cam, cell, L, W, margin, z_max, edge_step, missi
             if z < z_max:
                 ix = min(int(x / cell), L - 1)
                 iy = min(int(y / cell), W - 1)
-                measured[ix, iy] = max(measured[ix, iy], max(z, 0.0))
+                if _counts(x - ix * cell, y - iy * cell, ix, iy, cell, L, W, sliver):
+                    measured[ix, iy] = max(measured[ix, iy], max(z, 0.0))
             if z <= 0.0:
                 continue
             edge = False
@@ -232,6 +249,8 @@ def _bin_and_shadow(xyz, steep, cam, cell, L, W, margin, z_max, edge_step, missi
             dlam = step / dxy
             n = min(int(np.ceil(z / (-dz) / dlam)) + 1, max_steps)
             px, py, ph = int(np.floor(x / cell)), int(np.floor(y / cell)), z
+            if not _counts(x - px * cell, y - py * cell, px, py, cell, L, W, sliver):
+                px = -1  # an edge within the sliver of its cell's side bounds only the cells its ray crosses
             for k in range(1, n + 1):
                 lam = k * dlam
                 cx = int(np.floor((x + dx * lam) / cell))
@@ -306,7 +325,8 @@ def _view(frame: DepthFrame, grid: BinGrid, cfg: HeightmapConfig) -> ViewEvidenc
         cam = cam - shift
     z_max = grid.inner_size[2] + cfg.max_above_rim_m
     measured, shadow = _bin_and_shadow(
-        xyz, steep, cam, grid.cell, L, W, _wall_margin(xyz, steep, grid, cfg), z_max, cfg.edge_step_m, cfg.missing_edge_px
+        xyz, steep, cam, grid.cell, L, W, _wall_margin(xyz, steep, grid, cfg), z_max, cfg.edge_step_m, cfg.missing_edge_px,
+        cfg.edge_sliver_m
     )
     walls = _wall_shadow(cam, grid)
     shadow = np.maximum(shadow, np.where(walls > 0.0, walls, -np.inf))

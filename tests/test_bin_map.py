@@ -20,7 +20,7 @@ from benchmarks import heightmap_fusion as hf  # noqa: E402
 from perception.bin_map import RememberedBox, build_map, fit_tops, memory_surface  # noqa: E402
 from perception.heightmap import HeightmapConfig, build_heightmap  # noqa: E402
 
-CFG = HeightmapConfig(memory=True)
+CFG = HeightmapConfig(memory=True, edge_sliver_m=0.0)  # the strict cell rule: the truth tests below hold exactly
 TAU = 0.002  # a box edge this close to a cell may read either way (tests/test_heightmap_fusion.py)
 
 

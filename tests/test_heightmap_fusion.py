@@ -30,7 +30,7 @@ from policy.errors import InputError  # noqa: E402
 TAU = 0.002
 NOMINAL_TAU = 0.004
 SEEN_NOISE_M = 0.001  # a seen top's reading may fall this far below the rounding margin (depth noise)
-CFG = HeightmapConfig()
+CFG = HeightmapConfig(edge_sliver_m=0.0)  # the strict cell rule: never below the truth
 
 
 @pytest.fixture(scope="module")

@@ -15,7 +15,8 @@ from cell.ground_truth import true_heightmap  # noqa: E402
 from perception.heightmap import HeightmapConfig, build_heightmap, heights_to_cells  # noqa: E402
 from perception.noise import NOMINAL, SensorNoise  # noqa: E402
 
-BEFORE = HeightmapConfig(level_on_rim=False, noise_sigmas=0.0)  # the calibrated pose, 0.35 mm rounding margin
+STRICT = HeightmapConfig(edge_sliver_m=0.0)  # any point in a cell counts: never below the truth
+BEFORE = HeightmapConfig(level_on_rim=False, noise_sigmas=0.0, edge_sliver_m=0.0)  # the calibrated pose, 0.35 mm rounding margin
 
 
 @pytest.fixture(scope="module")
@@ -36,7 +37,7 @@ def test_empty_bin_reads_empty_under_nominal_noise(cell):
     before = []
     for seed in range(3):
         noisy = SensorNoise(NOMINAL, seed).frame(clean)
-        res = build_heightmap(noisy, grid)
+        res = build_heightmap(noisy, grid, STRICT)
         assert res.ok
         assert (res.heightmap == 0).mean() >= 0.99, seed
         assert 0.0 < res.round_margin_m <= HeightmapConfig().max_round_margin_m
@@ -50,13 +51,13 @@ def test_bin_with_boxes_matches_the_truth_under_nominal_noise(cell):
     clean, grid, frame = _frame(cell), pc.packing_grid(cell), cell.packing_bin_frame()
     truth = true_heightmap(cell.true_boxes(), frame)
     exact = heights_to_cells(truth, grid.cell, grid.shape[2], HeightmapConfig().ceil_tolerance)
-    ideal = build_heightmap(clean, grid)
+    ideal = build_heightmap(clean, grid, STRICT)
     # noise `none`: levelling on the rim changes nothing, and occluded cells are not below
     # the truth, but for a few at box edges (5 of 674 here, as before this rule: known, open)
     np.testing.assert_array_equal(ideal.heightmap, build_heightmap(clean, grid, BEFORE).heightmap)
     assert (ideal.heightmap < exact)[ideal.occluded].mean() < 0.01
     for seed in range(3):
-        res = build_heightmap(SensorNoise(NOMINAL, seed).frame(clean), grid)
+        res = build_heightmap(SensorNoise(NOMINAL, seed).frame(clean), grid, STRICT)
         seen = ~res.occluded
         cells = heights_to_cells(truth, grid.cell, grid.shape[2], res.round_margin_m / grid.cell)
         err_mm = np.abs(res.heightmap * grid.cell - truth) * 1e3

@@ -22,7 +22,7 @@ from perception.camera import DepthFrame, Pose  # noqa: E402
 from perception.heightmap import HeightmapConfig, build_heightmap, heights_to_cells  # noqa: E402
 
 TAU = 0.002
-CFG = HeightmapConfig()
+CFG = HeightmapConfig(edge_sliver_m=0.0)  # the strict rule: any point in a cell counts (the sliver: its own test)
 
 
 def render(scene, cameras=("overhead",)):
@@ -116,3 +116,25 @@ def test_rounding_up_to_whole_cells_with_a_tolerance():
     c = 0.007
     h = np.array([0.0, 3 * c, 3 * c + 1e-4, 3 * c + 0.001, -0.002, 1.0])
     np.testing.assert_array_equal(heights_to_cells(h, c, 30, 0.05), [0, 3, 3, 4, 0, 30])
+
+
+def test_a_surface_reaching_less_than_the_sliver_into_a_cell_leaves_it_free():
+    """A box top 1 mm into the next cell (a view's sideways offset shows a neighbour's edge
+    there) leaves that cell at the floor with `edge_sliver_m` = 1.5 mm and raises it without;
+    a top 3.5 mm into the next cell raises it either way (the truth, never below it)."""
+    grid = ps.default_grid(0.0)
+    c = grid.cell
+    half = np.array([0.03, 0.03, 0.04])
+    # box A's +x face 1 mm past the boundary x = 20 c; box B's +x face 3.5 mm past x = 40 c
+    a = ps.SceneBox(np.array([20 * c + 0.001 - half[0], 0.1, half[2]]), 0.0, half)
+    b = ps.SceneBox(np.array([40 * c + 0.0035 - half[0], 0.25, half[2]]), 0.0, half)
+    (frame,), _ = render(ps.bin_scene(grid, [a, b]))
+    rows_a = slice(int((0.1 - 0.02) / c), int((0.1 + 0.02) / c))
+    rows_b = slice(int((0.25 - 0.02) / c), int((0.25 + 0.02) / c))
+    strict = build_heightmap(frame, grid, HeightmapConfig(edge_sliver_m=0.0))
+    sliver = build_heightmap(frame, grid, HeightmapConfig(edge_sliver_m=0.0015))
+    top = heights_to_cells(np.array([2 * half[2]]), c, grid.shape[2], CFG.ceil_tolerance)[0]
+    assert np.all(strict.heightmap[20, rows_a] == top)  # today's rule: any point in the cell
+    assert np.all(sliver.heightmap[20, rows_a] == 0)
+    assert np.all(sliver.heightmap[40, rows_b] == top) and np.all(strict.heightmap[40, rows_b] == top)
+    assert np.all(sliver.heightmap[19, rows_a] == top) and np.all(sliver.heightmap[21, rows_a] == 0)

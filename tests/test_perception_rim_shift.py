@@ -47,3 +47,17 @@ def test_a_box_top_at_rim_height_near_an_unseen_wall_is_not_the_wall():
     z[(x > 0) & (x < 0.1) & (y > 0.1) & (y < 0.2)] = 0.0
     z[(x > L - 0.1) & (x < L - 0.012) & (y > 0.05) & (y < W - 0.05)] = H
     assert rim_shift(xyz, steep, (L, W, H), RimShiftConfig(wall_thickness_m=T))[0] == 0.0
+
+
+@pytest.mark.parametrize("shift", [(0.0, 0.0), (0.004, -0.007)])
+def test_box_tops_at_rim_height_along_most_of_the_walls_do_not_pull_the_registration(shift):
+    # late in an episode: boxes 4 mm under the rim stand against three walls along most of
+    # their length (their tops within the rim band's height, 21 mm deep into the search window)
+    xyz, steep = scene((0.0, 0.0), noise_m=0.001, dropout=0.3)
+    x, y, z = xyz
+    against = (((x > 0) & (x < 0.3)) | ((x > L - 0.3) & (x < L))) & (y > 0.02) & (y < W - 0.02)
+    against |= (y > 0) & (y < 0.03) & (x > 0.05) & (x < L - 0.05)
+    z[against & np.isfinite(z)] = H - 0.004
+    xyz = np.stack([x + shift[0], y + shift[1], z])
+    # within one point spacing (1.5 mm): a wide piece gives its outer edge, one sample
+    np.testing.assert_allclose(rim_shift(xyz, steep, (L, W, H), RimShiftConfig(wall_thickness_m=T)), shift, atol=0.0015)

@@ -29,7 +29,7 @@ from cell.episode.picking import EpisodePicking, Picked
 from cell.episode.placing import Choice, Decisions, EpisodePlacing, answered
 from cell.episode.recording import EpisodeRecording
 from cell.episode.sensing import BinView, EpisodeSensing
-from cell.episode_config import ADAPTIVE, EpisodeConfig
+from cell.episode_config import ADAPTIVE, EpisodeConfig, clearance_per_side
 from cell.ground_truth import fits_on_truth
 from cell.planning.calibration import Calibration, calibration_path, load_calibration
 from cell.planning.clearance import PlacedBox
@@ -93,8 +93,10 @@ class Episode(EpisodeSensing, EpisodePicking, EpisodePlacing, EpisodeJudging, Ep
                                    cup_radius_m=cell_config.suction.cup_diameter / 2)
         # the boxes the pile is drawn from, which a face seen may be (`[perception.picking] prefer = "pack"`)
         self.pick_catalog = self.cell.catalog.size_distribution() if self.pick_config.prefer == "pack" else None
+        # a sliver at a cell's side is left free only where the buffer keeps a box planned there twice as far
+        sliver = min(self.perception.heightmap.edge_sliver_m, clearance_per_side(cfg.buffer_cm, cfg.buffer_mode) / 2)
         self.heightmap_config = replace(self.perception.heightmap, rim_wall_m=bins.packing.wall_thickness,
-                                        memory_reach_m=self.cell.catalog.max_edge)
+                                        memory_reach_m=self.cell.catalog.max_edge, edge_sliver_m=sliver)
         self.bin_size = self.frame.grid
         if cfg.deliberate:  # futures drawn from the pile's catalog, in this bin's cells
             from policy.deliberate import deliberate  # torch and numba: only a learned policy needs them
