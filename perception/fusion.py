@@ -15,7 +15,9 @@ would add up every view's upward noise, 2-3 mm next to a side camera's missing
 pixels, and midway is never more than the margin below any of them), the highest
 where they do not (a box edge within a view's calibration offset of the cell's edge,
 in one view and not the other: the higher reading is the safe one). Any other cell
-takes the lowest bound of all views, raised to the highest point any view saw in it.
+takes the lowest bound of all views, raised to the points the views saw in it, read as on a
+seen cell (midway where they agree: the highest of one view's noisy floor points beside a box's
+foot read 3-4 mm, a cell up, in a gap the planner needed).
 A view that does not see a cell never overrides one that does: its points there may
 be another surface's edge shifted by its own sideways calibration error (a few mm
 between cameras after the rim levelling), and its bound is only as tight as its
@@ -91,8 +93,14 @@ def fuse_views(views: Sequence[ViewEvidence], margin: float, fill_iterations: in
               for v, b in zip(views, bounds)]
     with np.errstate(invalid="ignore"):
         lowest_bound = np.nanmin(np.where(np.isnan(filled), np.inf, filled), axis=0)
-    highest_point = np.max([v.measured for v in views], axis=0)
-    hidden_height = np.maximum(lowest_bound, highest_point)
+    points = np.array([v.measured for v in views])
+    highest_point = np.max(points, axis=0)
+    with np.errstate(invalid="ignore"):  # the views' points on a hidden cell, read as on a seen one
+        lowest_point = np.min(np.where(np.isfinite(points), points, np.inf), axis=0)
+        point_height = np.where(np.isfinite(highest_point) & (highest_point - lowest_point <= tolerance),
+                                (highest_point + lowest_point) / 2.0,
+                                highest_point)
+    hidden_height = np.maximum(lowest_bound, point_height)
     seen = sees.any(axis=0)
     heights = np.where(seen, seen_height, np.where(np.isfinite(hidden_height), hidden_height, np.nan))
     observed = np.isfinite(highest_point)
