@@ -257,8 +257,7 @@ def build_map(frames: DepthFrame | Sequence[DepthFrame], grid: BinGrid, memory: 
     unexplained = seen & (bound > loose + tol)
     far = cv2.distanceTransform((~unexplained).astype(np.uint8), cv2.DIST_L2, 5) * grid.cell > cfg.memory_reach_m
     explained = ~seen & far & complete
-    points = np.max([v.measured for v in views], axis=0)
-    filled = np.minimum(bound, np.maximum(mem, np.where(np.isfinite(points), points, 0.0)))
+    filled = np.minimum(bound, np.maximum(mem, np.where(np.isfinite(fused.points), fused.points, 0.0)))
     heights = np.where(explained, filled, bound)
     hm = HeightmapResult(
         ok=True, reason="; ".join(problems), heightmap=heights_to_cells(heights, grid.cell, H, margin / grid.cell),
