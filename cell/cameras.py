@@ -128,6 +128,18 @@ class CameraRenderer:
             return own
         return cv2.dilate(own.astype(np.uint8), np.ones((2 * pad_px + 1, 2 * pad_px + 1), np.uint8)).astype(bool)
 
+    def own_depth(self, data: mujoco.MjData, camera: str, width: int, height: int, geoms: np.ndarray) -> np.ndarray:
+        """(height, width) float32: the depth `geoms` alone show in `camera`'s view at the pose
+        `data` gives them (0 where they are not): the robot's model rendered at its joints, the
+        depth its own surfaces would be seen at where nothing stands in front of them."""
+        r = self._own_renderer(geoms, width, height)
+        r.update_scene(data, camera=camera_id(self.model, camera), scene_option=self._option)
+        r.enable_depth_rendering()
+        depth = r.render().astype(np.float32)
+        r.disable_depth_rendering()
+        depth[depth >= 0.999 * self._far] = 0.0
+        return depth
+
     def close(self) -> None:
         for r in (*self._renderers.values(), *self._own_renderers.values()):
             r.close()

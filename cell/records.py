@@ -94,6 +94,8 @@ class EpisodeRecord:
     planned_utilization: float = 0.0  # what the plan believed it packed (measured dims)
     discretization_loss: float = 0.0  # bin fraction lost rounding inflated footprints up to cells
     boxes_lost: int = 0  # boxes that ended in neither bin (fell off the heap over the source rim, dropped)
+    # boxes the pile's drop left outside the source bin before the robot moved (not lost by it)
+    boxes_outside_at_start: int = 0
     # max_items | source_empty | no_fit | no_stable_fit | failure | unpickable | unmeasurable | no_heightmap | error
     end_reason: str = ""
     plans_rejected: int = 0  # the policy's choices the cell's checks (support, clearance) vetoed, over all items

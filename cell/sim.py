@@ -54,7 +54,8 @@ from cell.config import CellConfig
 from cell.ideal import IdealSensing
 from cell.robot.force_torque import WristSensor
 from cell.robot.payload import Payload
-from cell.robot.picking import Picking
+from cell.robot.lift import LiftStop
+from cell.robot.picking import EMPTY_ABOVE_M, Picking
 from cell.robot.placing import Placing
 from cell.robot.reach import arm_ik, region_seeds
 from cell.robot.station import Station
@@ -117,6 +118,12 @@ class Cell(SceneTruth, IdealSensing, Picking, Station, Placing):
         # the settled pile's true top here (the cell's layout); `set_pile_top` follows the pile
         # as the overhead camera measures it
         pile_top = max(box_top(self.model, self.data, b, g) for b, g in zip(self.box_bodies, self.box_geoms))
+        # how far the next box picked may hang below the cup before the station measures it: the
+        # catalog's longest edge, or less for the face seen (`set_pile_top`, cell.robot.lift)
+        self.hanging = self.catalog.max_edge
+        self.gentle = 1.0  # every move with a box in the cup at this share of the speeds (`_carrying_motion`)
+        self.lift_stop: LiftStop | None = None  # the wrist's reading where the last lift was stopped
+        self.empty_z = transfer_height(config, "source", pile_top, EMPTY_ABOVE_M)  # the empty cup's, where that is out of reach
         self.transfer_z = {"source": transfer_height(config, "source", pile_top, self.catalog.max_edge),
                            "station": station_height(config, self.catalog.max_edge)}
         if config.staging.slots:  # a box picked off the shelf is not measured again until the station
@@ -127,8 +134,11 @@ class Cell(SceneTruth, IdealSensing, Picking, Station, Placing):
         """Index of the box in the cup, None when empty (also after a drop: see `last_drop`)."""
         return self.suction.held
 
-    def set_pile_top(self, top: float) -> None:
+    def set_pile_top(self, top: float, hanging: float | None = None) -> None:
         """The source pile's top (world z) as the overhead camera measured it: transfers over the
-        source bin keep the largest carried box `motion.clearance` above it (boxes put back on
-        the heap raise it above where it settled)."""
-        self.transfer_z["source"] = transfer_height(self.config, "source", top, self.catalog.max_edge)
+        source bin keep the carried box `motion.clearance` above it (boxes put back on the heap
+        raise it above where it settled), the box reaching `hanging` below the cup (default: the
+        catalog's longest edge; less where the face seen bounds it, `cell.robot.lift`)."""
+        self.hanging = self.catalog.max_edge if hanging is None else min(float(hanging), self.catalog.max_edge)
+        self.transfer_z["source"] = transfer_height(self.config, "source", top, self.hanging)
+        self.empty_z = transfer_height(self.config, "source", top, EMPTY_ABOVE_M)

@@ -27,6 +27,7 @@ from numba import njit
 
 from perception.camera import DepthFrame, Pose, pixel_rays
 from perception.fitting import min_area_rect, plane_fit, robust_sigma
+from perception.self_filter import own_pixels
 from perception.surface import surface_normals
 from policy.bounds import check_fields, within
 
@@ -42,6 +43,14 @@ class MeasureConfig:
     # the station checks its calibration on the empty cup at the start of an episode and
     # takes the error it sees out of every offset (perception.station_check; the cell does it)
     check_station: bool = True
+    # the robot's own links are taken out of the station's frame by depth (its model at its
+    # joints, `perception.self_filter`): a pixel seen within this of the depth its model shows
+    # there is the arm (the shoulder stands 10 cm under the cup plane at a 30 cm catalog's
+    # station height, in the view's corner, and was the box that "reached the image border")
+    self_filter_m: float = within(0.01, "[0, 0.2]")
+    # a box that reaches the image border (or the arm's pixels) is shown again this much
+    # further from the camera, where the view is wider (0: not)
+    further_m: float = within(0.15, "[0, 0.5]")
 
     def __post_init__(self) -> None:
         check_fields(self, "perception.measure")
@@ -139,9 +148,18 @@ def face_tilt_deg(pts: np.ndarray, k: int, max_turn_deg: float = 15.0, band_m: f
     return float(np.degrees(np.arctan(np.hypot(a, b))))
 
 
-def measure_box(frame: DepthFrame, tcp: Pose, cfg: MeasureConfig = MeasureConfig()) -> BoxMeasurement:
+SELF_PAD_PX = 2  # the links' own depth widened by this (their edge pixels mix with what is behind)
+BORDER = "the box reaches the image border"  # a measurement's reason starts so where the view cut the box
+HIDDEN = "the arm hides part of the box"
+
+
+def measure_box(frame: DepthFrame, tcp: Pose, cfg: MeasureConfig = MeasureConfig(),
+                own: np.ndarray | None = None) -> BoxMeasurement:
     """Length, width, height, yaw and offset of the box under the cup; never raises on
-    bad frames."""
+    bad frames. `own` (the image's shape): the depth the robot's links show there by its model
+    at its joints (0 elsewhere, `cell.cameras.own_depth`); where given, the links' pixels are
+    taken out (`perception.self_filter`), and a box touching those of them below the cup plane
+    is not seen whole."""
     intr = frame.intrinsics
     depth = np.asarray(frame.depth)
     if depth.size == 0 or depth.shape != (intr.height, intr.width):
@@ -150,6 +168,15 @@ def measure_box(frame: DepthFrame, tcp: Pose, cfg: MeasureConfig = MeasureConfig
     to_tcp = tcp.inverse().compose(frame.pose)
     a, b = to_tcp.R[2], to_tcp.t[2]
     u, v = pixel_rays(intr)
+    hidden = None
+    if own is not None and np.shape(own) == depth.shape:
+        robot, own = own_pixels(depth, own, cfg.self_filter_m, SELF_PAD_PX)
+        if robot.any():
+            depth = np.where(robot, 0.0, depth).astype(depth.dtype)
+            # the links' own surfaces in the box's window below the cup: where they could hide part of it
+            _, _, low = _cup_heights(own, u, v, a[0], a[1], a[2], np.float32(b),
+                                     np.float32(cfg.cup_clearance_m), np.float32(cfg.max_box_m))
+            hidden = robot & low
     d, z, box = _cup_heights(depth, u, v, a[0], a[1], a[2], np.float32(b),
                              np.float32(cfg.cup_clearance_m), np.float32(cfg.max_box_m))
     blob = _largest_component(box)
@@ -157,7 +184,14 @@ def measure_box(frame: DepthFrame, tcp: Pose, cfg: MeasureConfig = MeasureConfig
         return BoxMeasurement(False, "no box below the cup in the station camera's view")
     comp, (x0, y0, w, h) = blob
     if x0 == 0 or y0 == 0 or x0 + w == intr.width or y0 + h == intr.height:
-        return BoxMeasurement(False, "the box reaches the image border; the station camera does not see all of it")
+        sides = [name for name, cut in (("left", x0 == 0), ("top", y0 == 0), ("right", x0 + w == intr.width),
+                                        ("bottom", y0 + h == intr.height)) if cut]
+        return BoxMeasurement(False, f"{BORDER} ({', '.join(sides)}, {w} x {h} px of {intr.width} x {intr.height}); "
+                                     "the station camera does not see all of it")
+    if hidden is not None and hidden.any():  # the box's own pixels next to ones the robot took out as its own
+        beside = cv2.dilate(np.asarray(hidden, dtype=np.uint8), np.ones((3, 3), np.uint8))[y0:y0 + h, x0:x0 + w]
+        if (beside.astype(bool) & comp).any():
+            return BoxMeasurement(False, f"{HIDDEN} from the station camera")
     roi = (slice(y0, y0 + h), slice(x0, x0 + w))
     # the tilt is a plane fit: every other pixel is plenty and costs a quarter
     dc = np.where(comp, d[roi], np.nan)[::2, ::2]

@@ -101,9 +101,12 @@ class Tier(IntEnum):
     CLEAR = 0  # nothing higher against the face's edge
     AGAINST_HIGHER = 1  # something higher against its edge: a box lying across it rides up with it
     AGAINST_LEFT = 2  # a face the cell left lies against it: the box left there may lie on it
-    TUBE_BLOCKED = 3  # the tool's tube would meet the pile seen on the way down (the cell's check)
-    LATER = 4  # a pick there got stuck, out of reach, ... in an earlier item: the pile has changed since
-    FAILED = 5  # a pick there failed in this item
+    # the cup would hold the heaviest box the face can be near its peel limit there (a heavy box
+    # on a steep face or sealed far from its centre, judged by the cell against the catalog: `hold`)
+    WEAK_HOLD = 3
+    TUBE_BLOCKED = 4  # the tool's tube would meet the pile seen on the way down (the cell's check)
+    LATER = 5  # a pick there got stuck, out of reach, ... in an earlier item: the pile has changed since
+    FAILED = 6  # a pick there failed in this item
 
     def __str__(self) -> str:  # as the record names it
         return self.name.lower()
@@ -112,6 +115,7 @@ class Tier(IntEnum):
 WAITS = {  # why a face waits for the one chosen, by its tier
     Tier.AGAINST_HIGHER: "something higher lies against it",
     Tier.AGAINST_LEFT: "a face left for later lies against it",
+    Tier.WEAK_HOLD: "the cup would hold the box it may be near its limit",
     Tier.TUBE_BLOCKED: "the tool's tube would meet the pile seen",
     Tier.LATER: "left for later (a pick failed there)",
     Tier.FAILED: "a pick failed there in this item",
@@ -423,6 +427,35 @@ def _suction_point(face: TopFace, grid: BinGrid, seen: PointsByX, cfg: PickConfi
     return found, found_tier, "" if found is not None else "out of the robot's reach"
 
 
+RETRY_GAIN = 0.6  # a retry's cup at most this share as far from where it is sent as the first one was
+RETRY_MARGIN_M = 0.008  # the retry's cup keeps this much more of the face around it than a first pick (its edge seen)
+
+
+def point_toward(target: PickTarget, toward: np.ndarray, grid: BinGrid, cfg: PickConfig = PickConfig()) -> PickTarget | None:
+    """`target` moved on its face to the valid suction point (the cup's disk and `RETRY_MARGIN_M`
+    on the face's points, off the walls) nearest `toward` (world xy): a heavy box's retry over where the
+    wrist put its centre of mass; None where no point of the face seen comes within `RETRY_GAIN`
+    of the target's own distance from it."""
+    face, cell = target.face, cfg.raster_m
+    r = cfg.cup_radius_m + RETRY_MARGIN_M
+    lo, shape = _raster_around(face, cfg.head_radius_m + 2 * cell, cell)
+    on_face = _distance(_occupied(face.points[:, :2], lo, shape, cell), cell) >= r
+    ij = np.argwhere(on_face)
+    if not len(ij):
+        return None
+    xy = lo + (ij + 0.5) * cell
+    xy = xy[_off_walls(xy, grid, r + cfg.wall_clearance_m)]
+    if not len(xy):
+        return None
+    goal = grid.pose.inverse().apply(np.array([toward[0], toward[1], target.position[2]]))[:2]
+    now = grid.pose.inverse().apply(target.position)[:2]
+    best = xy[int(np.argmin(np.hypot(*(xy - goal).T)))]
+    if np.hypot(*(best - goal)) > RETRY_GAIN * np.hypot(*(now - goal)) - cell:
+        return None  # the face seen does not reach far enough towards it
+    point = np.array([best[0], best[1], float(face.plane_z(best))])
+    return replace(target, position=grid.pose.apply(point))
+
+
 def pack_score(face: TopFace, sizes: np.ndarray, probabilities: np.ndarray, tol: float) -> float:
     """How badly the box under `face` will pack, picked by it (the face stays its top): the
     expected standing height over its shortest edge (1: lying flat, on its largest face),
@@ -461,7 +494,8 @@ def pack_score(face: TopFace, sizes: np.ndarray, probabilities: np.ndarray, tol:
 def choose_pick(frame: DepthFrame, grid: BinGrid, cfg: PickConfig = PickConfig(),
                 reachable: Callable[[np.ndarray], bool] | None = None,
                 remembered: Callable[[np.ndarray], Tier | None] | None = None,
-                catalog: Sequence[tuple[Sequence[float], float]] | None = None) -> PickResult:
+                catalog: Sequence[tuple[Sequence[float], float]] | None = None,
+                hold: Callable[[TopFace, np.ndarray], bool] | None = None) -> PickResult:
     """The box to pick next and its suction pose: of the faces with a valid suction point,
     the first by `Tier`, highest first within one; never raises on bad frames.
     `reachable(world_point)` may veto points the arm cannot reach; `remembered(world_point)`
@@ -495,6 +529,8 @@ def choose_pick(frame: DepthFrame, grid: BinGrid, cfg: PickConfig = PickConfig()
         elif chosen is None or view[k] < tiers[chosen]:
             points[k], held, rejected[k] = _suction_point(face, grid, seen, cfg, reachable, remembered)
             tiers[k] = view[k] if held is None else max(view[k], held)
+            if points[k] is not None and hold is not None and tiers[k] < Tier.WEAK_HOLD and not hold(face, points[k]):
+                tiers[k] = Tier.WEAK_HOLD  # `hold(face, point)` (bin frame): whether the cup holds its box well there
             if points[k] is not None and (chosen is None or tiers[k] < tiers[chosen]):
                 chosen = k
     if chosen is not None:

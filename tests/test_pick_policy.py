@@ -29,7 +29,7 @@ def stand_in(monkeypatch):
                          EpisodeConfig(policy="bestfit", noise="none"))
     ep.pile, ep.tried, ep.measured = [], [], (None, "", "")
 
-    def choose(frame, grid, cfg, reachable=None, remembered=None, catalog=None):
+    def choose(frame, grid, cfg, reachable=None, remembered=None, catalog=None, hold=None):
         (tier, _), p = min(((remembered(p) or Tier.CLEAR, k), p) for k, p in enumerate(ep.pile) if reachable(p))
         return PickResult(True, "", PickTarget(p, UP, -UP, 0.0, _face(p), tier), [_face(p) for p in ep.pile])
 

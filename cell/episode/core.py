@@ -34,6 +34,7 @@ from cell.ground_truth import fits_on_truth
 from cell.planning.calibration import Calibration, calibration_path, load_calibration
 from cell.planning.clearance import PlacedBox
 from cell.planning.futures import future_item_cells
+from cell.robot.lift import FaceCandidates
 from cell.records import Failure
 from cell.failures import OUTCOME_KINDS
 from cell.scene.bins import bin_grid
@@ -41,9 +42,10 @@ from cell.sim import Cell
 from cell.staging import AGAIN, Shelf
 from cell.video import CellFrames
 from perception.bin_map import RememberedBox
+from perception.camera import DepthFrame
 from perception.measure import BoxMeasurement
 from perception.noise import SensorNoise, noise_profile
-from perception.picking import Tier
+from perception.picking import PickTarget, Tier
 from perception.station_check import StationCorrection
 from policy.observation import build_observation
 from policy.registry import make_deliberate, make_policy
@@ -115,6 +117,9 @@ class Episode(EpisodeSensing, EpisodePicking, EpisodePlacing, EpisodeJudging, Ep
         self.pick_load: dict[str, float] = {}  # peak cup load lifting the item in hand out of the pile
         self.pick_tier = ""  # the tier of the face the item in hand was picked by (perception.picking.Tier)
         self.lost: set[int] = set()  # boxes found in neither bin (judged after every item)
+        # ... of them those the pile's drop left outside the source bin (judging: the robot did not lose them)
+        self.outside_at_start: frozenset[int] = frozenset()
+        self.judge_lost(None)
         # faces left for later (Episode.pick), kept across items: (point, radius, TUBE_BLOCKED or LATER)
         self.later: list[tuple[np.ndarray, float, Tier]] = []
         self.attempts: list[dict[str, str]] = []  # the item's failed pick attempts before the box in hand
@@ -126,6 +131,9 @@ class Episode(EpisodeSensing, EpisodePicking, EpisodePlacing, EpisodeJudging, Ep
         self.item_started = (0.0, 0.0)  # sim time and TCP path when the item in hand was started
         self.shelf = Shelf(self) if cell_config.staging.slots else None  # the staging shelf, if the cell has one
         self.picked: Picked | None = None  # where the box in hand came from in the source bin
+        self.candidates: FaceCandidates | None = None  # what the face being picked can be (cell.robot.lift)
+        self.retry: tuple[DepthFrame, PickTarget] | None = None  # a heavy box's next attempt (Episode.heavy_retry)
+        self.retrying = False  # the attempt under way is that retry
 
     def box_to_pack(self, item: int) -> Decisions[tuple[int, BoxMeasurement, Choice, BinView, int | None] | str]:
         """The next box in the hand with its plan: from the source, or with a staging shelf the

@@ -37,11 +37,16 @@ class EpisodeJudging:
             f"  noise {self.cfg.noise}",
             f"packed {len(self.placed)}  utilization {100 * uti:.1f}%", f"failures: {kinds}")
 
-    def judge_lost(self, item: int) -> bool:
+    def judge_lost(self, item: int | None) -> bool:
         """A box that left the source bin other than in the cup (lifted along with the picked
-        box and shaken off, or pushed over the rim) and lies in neither bin is a dropped box."""
+        box and shaken off, or pushed over the rim) and lies in neither bin is a dropped box.
+        `item` None, before the robot moves: the boxes the pile's drop left outside the source bin
+        (a heap of large boxes sheds some over the rim) are noted, not judged."""
         lost = {b.index for b in self.cell.true_boxes() if b.location == "elsewhere"} - self.lost
         self.lost |= lost
+        if item is None:
+            self.outside_at_start = frozenset(lost)
+            return False
         if lost and not any(f.item == item and f.kind == "dropped" for f in self.failures):  # not the cup's own drop
             self.failures += [Failure(item, "dropped", f"box {i} left the source bin without the cup and fell outside the bins")
                               for i in sorted(lost)]

@@ -11,9 +11,10 @@ import numpy as np
 from cell.episode_config import to_cells
 from cell.failures import OUTCOME_KINDS
 from cell.records import Failure
+from cell.robot.lift import HEAVY_LIFT_SCALE, HOLD_SHARE, SLOW_SHARE, face_candidates, judge_stop, peel_share
 from perception.camera import DepthFrame
 from perception.measure import BoxMeasurement
-from perception.picking import PickTarget, Tier, choose_pick, pile_top
+from perception.picking import PickTarget, Tier, TopFace, choose_pick, pile_top, point_toward
 
 # attempts for one item (a face tried, an approach refused, a box put back unmeasured) before the
 # pile counts as unpickable: a tote of 30-40 boxes shows more faces (8 ended seed 4 of the
@@ -56,16 +57,27 @@ class EpisodePicking:
         face tried, as a re-grasp."""
         failed: list[tuple[np.ndarray, float]] = []  # (point, radius) where a pick failed in this item
         self.attempts, went_over, why, box = [], False, "", None
+        self.retry = None  # a retry left by the last item's last attempt is not this item's
         for _ in range(PICK_ATTEMPTS):
-            frame = self.look("source")
-            top = pile_top(frame, self.source_grid, self.cell_config.bins.source.wall_thickness + self.cell.catalog.max_edge / 2)
-            if top is not None:  # transfers, and the lift out that `can_reach` checks, keep above the pile as measured now
-                self.cell.set_pile_top(top)
-            result = choose_pick(frame, self.source_grid, self.pick_config, lambda p: self.cell.can_reach(p, 0.0),
-                                 remembered=self.remembered(failed), catalog=self.pick_catalog)
-            if not result.ok:
-                return None, None, "source_empty" if not result.faces else f"unpickable: {result.reason}"
-            target = result.target
+            retry, self.retry = self.retry, None
+            if retry is not None:  # a heavy box put back into its own nest: the same look, over its centre of mass
+                frame, target = retry
+            else:
+                frame = self.look("source")
+                top = pile_top(frame, self.source_grid, self.cell_config.bins.source.wall_thickness + self.cell.catalog.max_edge / 2)
+                if top is not None:  # transfers, and the lift out that `can_reach` checks, keep above the pile as measured now
+                    self.cell.set_pile_top(top)
+                result = choose_pick(frame, self.source_grid, self.pick_config, lambda p: self.cell.can_reach(p, 0.0),
+                                     remembered=self.remembered(failed), catalog=self.pick_catalog,
+                                     hold=lambda face, point: self.peel(face, point) <= HOLD_SHARE)
+                if not result.ok:
+                    return None, None, "source_empty" if not result.faces else f"unpickable: {result.reason}"
+                target = result.target
+                # the boxes the face seen can be bound how far it hangs and what it weighs (cell.robot.lift)
+                self.candidates = face_candidates(self.cell.catalog, target.face.length, target.face.width,
+                                                  self.cell_config.pile.density)
+                if top is not None:
+                    self.cell.set_pile_top(top, self.candidates.hanging)
             if target.tier == Tier.FAILED:
                 # every face seen failed in this item: the put-backs have moved the pile since,
                 # so each is tried once more (seed 4 at 0.7 cm ended here after 11 items)
@@ -73,6 +85,9 @@ class EpisodePicking:
                     return None, None, f"unpickable: every face seen failed in this item, twice; the last: {why}"
                 failed.clear()
                 went_over = True
+            slow = retry is not None or self.peel(target.face, self.source_grid.pose.inverse().apply(target.position)) > SLOW_SHARE
+            # a heavy box is carried gently from the lift on, until it leaves the cup (Cell._carrying_motion)
+            self.cell.gentle, self.retrying = (HEAVY_LIFT_SCALE if slow else 1.0), retry is not None
             box, picked, kind, why = self.pick(frame, target, failed)
             if box is not None:
                 m, kind, why = self.measure_held()
@@ -122,12 +137,42 @@ class EpisodePicking:
         if outcome.failure == "drop":
             self.failures.append(Failure(len(self.items), "dropped", f"pick: {outcome.detail}"))
             return None, None, "failure", ""
-        # out of reach (the box, if sealed, put back) is a face to leave out, like a stuck box
-        failed.append((target.position, whole_face if outcome.failure in LEAVE_FACE else RETRY_DISTANCE_M))
-        if outcome.failure in LEAVE_FACE:
+        kind, detail = outcome.failure, outcome.detail
+        if kind == "stuck" and self.cell.lift_stop is not None:  # the wrist against what the face's box can weigh
+            kind, why = judge_stop(self.cell.lift_stop, self.candidates)
+            detail = f"{detail}: {why}"
+            if kind == "heavy":
+                self.retry = self.heavy_retry(frame, target, detail)
+                if self.retry is not None:
+                    self.cell.park()
+                    return None, None, kind, f"{detail}; picked again over it, lifted slower"
+                kind = "stuck"  # no second try there: left as a stuck face
+        # out of reach (the box, if sealed, put back) is a face to leave out, like a stuck box; so
+        # is a heavy box's face whose retry failed in any way (it went round heavy, no seal, heavy, ...)
+        leave = kind in LEAVE_FACE or self.retrying
+        failed.append((target.position, whole_face if leave else RETRY_DISTANCE_M))
+        if leave:
             self.later.append((target.position, whole_face, Tier.LATER))
         self.cell.park()
-        return None, None, outcome.failure, outcome.detail
+        return None, None, kind, detail
+
+    def peel(self, face: TopFace, point: np.ndarray) -> float:
+        """The share of the lift guard's moment the heaviest box `face` (bin frame) can be would
+        peel the cup with, sealed at `point` (bin frame) (`cell.robot.lift.peel_share`)."""
+        stop = self.cell_config.motion.lift_abort_load * self.cell_config.suction.moment_limit
+        return peel_share(self.cell.catalog, (face.length, face.width), float(np.hypot(*(point[:2] - face.center[:2]))),
+                          face.tilt_deg, self.cell_config.pile.density, stop)
+
+    def heavy_retry(self, frame: DepthFrame, target: PickTarget, detail: str) -> tuple[DepthFrame, PickTarget] | None:
+        """The retry of a heavy box held off its centre of mass: the same face, the cup over
+        where the wrist put that centre (`perception.picking.point_toward`); None where the box
+        let go on the way back into its nest (it lies elsewhere now), where this already was the
+        retry, or where no point of the face lies nearer."""
+        if "let go" in detail or self.retrying or self.cell.lift_stop is None:
+            return None
+        offset = self.cell.lift_stop.centre_offset()
+        moved = point_toward(target, np.asarray(target.position[:2]) + offset, self.source_grid, self.pick_config)
+        return None if moved is None else (frame, moved)
 
     def measure_held(self) -> tuple[BoxMeasurement, str, str]:
         """Measure the box in the cup at the station: (measurement, "", "") where it can be

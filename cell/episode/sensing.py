@@ -1,4 +1,17 @@
-"""The episode's senses: the cameras' looks (each bin, the look after a lift), the station's measurement and check."""
+"""The episode's senses: the cameras' looks (each bin, the look after a lift), the station's measurement and check.
+
+The station measures the box in the cup without the arm's own links (`measure_in_hand`). It
+holds the box `motion.station_box_gap` above the camera from the catalog's longest edge
+(`scene.bins.station_height`): with a 30 cm catalog the TCP stands 1.26 m up and the arm's
+shoulder (the base on its 1 m pedestal) 10 cm under the cup plane, in the view's corner, where
+`measure_box` took it for the box reaching the image border (every large catalog's
+`unmeasurable`, the seeds 0-4 run of docs/big-boxes.md). The robot knows its links' depth in
+that view from its model at its joints (`CameraRenderer.own_depth` of `Cell.arm_links`, the arm
+without the tool), and `measure_box` takes them out. A box that still reaches the image border,
+or the arm's pixels, is shown `further_m` higher (half that where the arm does not reach so
+high), where the view is wider; what the station says then is the measurement, or why it could
+not measure (both looks named).
+"""
 
 from __future__ import annotations
 
@@ -15,7 +28,7 @@ from perception.bin_map import build_map
 from perception.camera import DepthFrame, Pose
 from perception.carry import came_along
 from perception.heightmap import HeightmapResult, build_heightmap, close_gaps
-from perception.measure import BoxMeasurement, measure_box
+from perception.measure import BORDER, HIDDEN, BoxMeasurement, measure_box
 from perception.picking import TopFace
 from perception.station_check import StationCorrection, lip_centre
 from perception.temporal import expose
@@ -135,10 +148,7 @@ class EpisodeSensing:
         return Grasp(offset=np.array([m.offset[0], m.offset[1], m.height]), yaw=-m.yaw, footprint=(m.length, m.width))
 
     def measure(self) -> BoxMeasurement:
-        self.cell.present_at_station()
-        pos, rot = self.cell.tcp_pose()  # the robot knows its TCP from its joint encoders
-        self.station_tcp = pos
-        m = measure_box(self.look("station"), Pose(rot, pos), self.perception.measure)
+        m = measure_in_hand(self)  # the arm's links out of the view, a box the view cuts shown from further away
         if not (m.ok and self.station):
             return m
         error = self.station.at(self.face_distance(m))
@@ -147,3 +157,38 @@ class EpisodeSensing:
     def face_distance(self, m: BoxMeasurement) -> float:
         """From the station camera to the bottom face of the box it measured (m)."""
         return self.station_tcp[2] - m.height - self.cell_config.cameras.station.pos[2]
+
+
+def look_and_measure(ep: EpisodeSensing, cfg) -> BoxMeasurement:
+    """The box in the cup as the station camera sees it from where the arm holds it now."""
+    pos, rot = ep.cell.tcp_pose()  # the robot knows its TCP from its joint encoders
+    ep.station_tcp = pos
+    cam = ep.cell_config.cameras.station
+    own = None
+    if cfg.self_filter_m > 0:
+        own = ep.cameras.own_depth(ep.cell.data, "station", cam.width, cam.height, ep.cell.arm_links())
+    return measure_box(ep.look("station"), Pose(rot, pos), cfg, own=own)
+
+
+def measure_in_hand(ep: EpisodeSensing) -> BoxMeasurement:
+    """Show the box in the cup to the station at the usual height and measure it; a box the
+    view cut (the image border, the arm) is shown again `further_m` higher, or half that where
+    the arm does not reach so high; where it is still cut the reason names each look."""
+    cfg = ep.perception.measure
+    ep.cell.present_at_station()
+    m = look_and_measure(ep, cfg)
+    if m.ok or cfg.further_m <= 0 or not m.reason.startswith((BORDER, HIDDEN)) or ep.cell.held is None:
+        return m
+    first, tried = m.reason, []
+    for further in (cfg.further_m, cfg.further_m / 2):  # as far as the arm reaches, up to `further_m`
+        try:
+            ep.cell.present_at_station(-further)
+        except RuntimeError as e:  # the arm cannot hold it that high there (it has not moved)
+            tried.append(f"{1000 * further:.0f} mm further the arm cannot reach ({e})")
+            continue
+        m = look_and_measure(ep, cfg)
+        if m.ok or ep.cell.held is None:
+            return m
+        tried.append(f"{1000 * further:.0f} mm further: {m.reason}")
+        break
+    return BoxMeasurement(False, "; ".join([first, *tried]))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Callable
@@ -13,7 +14,7 @@ from cell.robot.motion import ArmIK, IKFailure, TcpPose, Trajectory, time_scale
 from cell.scene.bins import regions
 
 if TYPE_CHECKING:
-    from cell.config import CellConfig
+    from cell.config import CellConfig, MotionConfig
     from cell.robot.force_torque import WristSensor
     from cell.robot.payload import Payload
     from cell.robot.suction import Suction
@@ -54,6 +55,7 @@ class Execution:
     seeds: dict[str, np.ndarray]
     q_ref: np.ndarray
     on_step: list[Callable[[], None]]
+    gentle: float  # every move with a box in the cup at this share of the speeds (`_carrying_motion`)
 
     def tcp_pose(self) -> tuple[np.ndarray, np.ndarray]:
         return self.data.site_xpos[self.tcp_site].copy(), self.data.site_xmat[self.tcp_site].reshape(3, 3).copy()
@@ -119,7 +121,7 @@ class Execution:
         if isinstance(q, IKFailure):
             return q.message()
         q = self._unwrap_near(q, self.q_ref)
-        self._execute(time_scale([self.q_ref, q], self.model.opt.timestep, self.config.motion), monitor)
+        self._execute(time_scale([self.q_ref, q], self.model.opt.timestep, self._carrying_motion()), monitor)
         return None
 
     def _line(self, start: TcpPose, end: TcpPose, speed: float, monitor: _Monitor | None = None,
@@ -129,9 +131,21 @@ class Execution:
         path = self.ik.line(self.q_ref, start, end, self.seeds[region])
         if isinstance(path, IKFailure):
             return path.message()
-        traj = time_scale(path, self.model.opt.timestep, self.config.motion, float(np.linalg.norm(end.pos - start.pos)), speed)
+        motion = self._carrying_motion()
+        speed = speed if motion is self.config.motion else speed * self.gentle
+        traj = time_scale(path, self.model.opt.timestep, motion, float(np.linalg.norm(end.pos - start.pos)), speed)
         self._execute(traj, monitor, stop, watch)
         return None
+
+    def _carrying_motion(self) -> MotionConfig:
+        """The motion limits of the next move: `motion`'s, or with a box in the cup that the
+        episode judged heavy for the cup (`gentle` < 1, `cell.robot.lift`) its speeds scaled by
+        `gentle` and its accelerations by its square, until the box leaves the cup."""
+        if self.gentle >= 1.0 or self.suction.held is None:
+            return self.config.motion
+        mc, g = self.config.motion, self.gentle
+        return dataclasses.replace(mc, max_joint_speed=mc.max_joint_speed * g, max_joint_accel=mc.max_joint_accel * g * g,
+                                   max_tcp_speed=mc.max_tcp_speed * g)
 
     def _hold(self, seconds: float, monitor: _Monitor | None, watch: int | None = None) -> None:
         n = max(1, int(round(seconds / self.model.opt.timestep)))

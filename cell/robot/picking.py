@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING, Callable
 import numpy as np
 
 from cell.robot.execution import Execution, _Monitor
+from cell.robot.lift import LiftStop
 from cell.robot.motion import IKFailure, TcpPose
 from cell.robot.payload import nominal_payload
 from cell.scene.bins import source_interior
@@ -19,6 +20,7 @@ if TYPE_CHECKING:
 # a cup axis up to this far from the face normal still seals (SuctionConfig.max_tilt_deg is
 # 12): the approach turns towards vertical in these steps when the wrist cannot follow the normal
 APPROACH_TILT_TOLERANCE_DEG = 8.0
+EMPTY_ABOVE_M = 0.1  # m the empty cup's approach keeps over the pile (besides `clearance`) where a box's is out of reach
 APPROACH_TILT_STEP_DEG = 4.0
 # m: a descent stopped this far above the face it was sent to met something else (measured
 # faces come within ~2 mm under `nominal`, 5 under `high`; the touch itself stops within 1)
@@ -45,6 +47,9 @@ class Picking(Execution):
     catalog: Catalog
     transfer_z: dict[str, float]
     put_back_force: float
+    hanging: float  # m the next box picked may hang below the cup (`Cell.set_pile_top`, cell.robot.lift)
+    empty_z: float  # the empty cup's transfer height over the source bin, where a box's is out of reach
+    lift_stop: LiftStop | None  # the wrist's reading where the last lift was stopped
 
     def pick(self, box: int, point: np.ndarray, yaw: float, normal: np.ndarray | None = None,
              look: Callable[[np.ndarray], str] | None = None, look_again_at: np.ndarray | None = None,
@@ -66,6 +71,11 @@ class Picking(Execution):
         slow = TcpPose(point + mc.slow_distance * up, yaw, -up)
         below = TcpPose(point - mc.slow_distance * up, yaw, -up)
         failure = self._transfer(above, region, toward=slow)
+        if failure and region == "source" and self.empty_z < above.pos[2]:
+            # out of reach as high as a box needs over the heap: the empty cup comes down from
+            # `EMPTY_ABOVE_M` over it (a heap of large boxes under a 30 cm catalog, 1.46 m up)
+            above = TcpPose(np.array([point[0], point[1], self.empty_z]), yaw)
+            failure = self._transfer(above, region, toward=slow)
         if not failure:
             failure = self._line(above, slow, mc.max_tcp_speed)
             if not failure:
@@ -137,6 +147,9 @@ class Picking(Execution):
             if self.wrist.saturated or pull_ahead > mc.lift_abort_load * rating.force_limit or (
                     pull > 0 and moment_ahead > mc.lift_abort_load * rating.moment_limit):
                 loads.append((pull, moment))
+                rot = self.data.site_xmat[self.tcp_site].reshape(3, 3)  # the tool's axes, from the joint encoders
+                force, torque = self.wrist.external(None)
+                self.lift_stop = LiftStop(rot @ force, rot @ torque)  # what the box loads the tool with, world
             return bool(loads)
 
         # the tool turns back upright over the rise (`clear` is upright), no faster than
@@ -156,6 +169,7 @@ class Picking(Execution):
 
         # guarded while the box can still be caught in the pile; the fast move once it is clear
         # is not: the tool's inertia there reads as up to 1.8 N m at the cup
+        self.lift_stop = None
         for a, b, speed, stop in ((start, unstuck, mc.unstick_speed, overloaded), (unstuck, clear, rise_speed, overloaded),
                                   (clear, lifted, mc.max_tcp_speed, None)):
             failure = self._line(a, b, speed, monitor=mon, stop=stop)
@@ -207,7 +221,7 @@ class Picking(Execution):
         the cup was swung into it)."""
         mc = self.config.motion
         unstuck = TcpPose(start + mc.lift_distance * self._away_from_walls(start, up), yaw, -up)
-        clear_z = min(self.transfer_z[region], max(unstuck.pos[2], start[2] + self.catalog.max_edge + mc.slow_distance))
+        clear_z = min(self.transfer_z[region], max(unstuck.pos[2], start[2] + self.hanging + mc.slow_distance))
         lo, hi = source_interior(self.config)
         reach = self.catalog.max_edge / np.sqrt(2.0)
         lean = np.asarray(up, dtype=float)[:2]

@@ -1,4 +1,5 @@
-"""The held box (or the empty cup) shown to the up-looking station camera; the arm parked there."""
+"""The held box (or the empty cup) shown to the up-looking station camera; the arm parked there;
+the arm's own links, which the station's view takes out by depth (`arm_links`)."""
 
 from __future__ import annotations
 
@@ -18,6 +19,25 @@ class Station(Execution):
     alone, then over the camera at the station's transfer height."""
 
     transfer_z: dict[str, float]
+    robot_geoms: np.ndarray
+    _arm_links: np.ndarray | None = None  # `arm_links`, once found
+
+    def arm_links(self) -> np.ndarray:
+        """The robot's geoms but the tool's (the cup and tube hang over the box, and the empty
+        cup's lip is what the station's check looks at): what the station's self-filter renders
+        at the arm's joints (`cell.cameras.CameraRenderer.own_depth`)."""
+        if self._arm_links is None:
+            m, tool = self.model, self.suction.tool_body
+
+            def in_tool(body: int) -> bool:
+                while body > 0:
+                    if body == tool:
+                        return True
+                    body = int(m.body_parentid[body])
+                return False
+
+            self._arm_links = np.array([g for g in self.robot_geoms if not in_tool(int(m.geom_bodyid[g]))], dtype=int)
+        return self._arm_links
 
     def present_at_station(self, lower_m: float = 0.0) -> TcpPose:
         """Hold the box (or the empty cup, `lower_m` below the usual height) over the up-looking
