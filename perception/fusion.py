@@ -75,6 +75,14 @@ def fill_unseen(heights: np.ndarray, known: np.ndarray, iterations: int) -> np.n
     return np.where(np.isfinite(h), h, np.nan).astype(np.float64)
 
 
+def _read(highest: np.ndarray, lowest: np.ndarray, tolerance: float) -> np.ndarray:
+    """Several views' readings of a cell: midway where they agree within `tolerance`, the
+    highest where they do not (or where no view has one: -inf)."""
+    with np.errstate(invalid="ignore"):
+        agree = np.isfinite(highest) & (highest - lowest <= tolerance)
+        return np.where(agree, (highest + lowest) / 2.0, highest)
+
+
 def fuse_views(views: Sequence[ViewEvidence], margin: float, fill_iterations: int) -> FusedHeights:
     """Cell-wise fusion (module docstring); `margin` is the rounding margin: a shadow that
     much above a cell's points does not make it hidden, and readings twice that close agree.
@@ -87,20 +95,15 @@ def fuse_views(views: Sequence[ViewEvidence], margin: float, fill_iterations: in
     lowest_seen = np.min(np.where(sees, bounds, np.inf), axis=0)
     # readings of one surface differ by the views' noise, under `high` by more than twice the margin
     tolerance = max(2.0 * margin, AGREE_NOISE * max(v.noise_m for v in views))
-    with np.errstate(invalid="ignore"):
-        agree = highest_seen - lowest_seen <= tolerance
-        seen_height = np.where(agree, (highest_seen + lowest_seen) / 2.0, highest_seen)
+    seen_height = _read(highest_seen, lowest_seen, tolerance)
     filled = [np.where(np.isfinite(b), b, fill_unseen(b, np.isfinite(v.measured), fill_iterations))
               for v, b in zip(views, bounds)]
     with np.errstate(invalid="ignore"):
         lowest_bound = np.nanmin(np.where(np.isnan(filled), np.inf, filled), axis=0)
     points = np.array([v.measured for v in views])
     highest_point = np.max(points, axis=0)
-    with np.errstate(invalid="ignore"):  # the views' points on a hidden cell, read as on a seen one
-        lowest_point = np.min(np.where(np.isfinite(points), points, np.inf), axis=0)
-        point_height = np.where(np.isfinite(highest_point) & (highest_point - lowest_point <= tolerance),
-                                (highest_point + lowest_point) / 2.0,
-                                highest_point)
+    lowest_point = np.min(np.where(np.isfinite(points), points, np.inf), axis=0)
+    point_height = _read(highest_point, lowest_point, tolerance)  # the views' points on a hidden cell, as on a seen one
     hidden_height = np.maximum(lowest_bound, point_height)
     seen = sees.any(axis=0)
     heights = np.where(seen, seen_height, np.where(np.isfinite(hidden_height), hidden_height, np.nan))

@@ -112,15 +112,15 @@ class HeightmapConfig:
     # crowds the planner's list of empty spaces (the lowest 80 are kept); 0: off
     close_gaps_cells: int = within(5, "[0, 100]")
     min_coverage: float = within(0.5, "[0, 1]")  # fraction of cells observed for the heightmap to be valid
-    # the placement memory (perception.bin_map): hidden cells the robot's own placements
-    # explain read the memory's surface, not the occlusion bound (off: the bound alone; on,
-    # the paper's cell packed 48.3 % at 0.7 cm against 42.6 %, docs/bin-map.md)
     # points this close to a cell's sides are left out of its reading: a surface reaching less
     # than this into a cell (a neighbour's top edge seen a view's sideways calibration offset
     # too far, at 0.7 cm the most common over-read, docs/bin-map.md) leaves it free. Below the
     # judge's 2 mm sliver (cell.ground_truth.SLIVER_M); the episode uses at most half the
     # buffer's clearance per side, so a box planned beside such a sliver still clears it (0 at 0 cm)
     edge_sliver_m: float = within(0.0015, "[0, 0.002]")
+    # the placement memory (perception.bin_map): hidden cells the robot's own placements
+    # explain read the memory's surface, not the occlusion bound (off: the bound alone; on,
+    # the paper's cell packed 48.3 % at 0.7 cm against 42.6 %, docs/bin-map.md)
     memory: bool = True
     memory_margin_m: float = within(0.0005, "[0, 0.05]")  # a remembered footprint grown by this (placement error; boxes stand about 1 mm inside cell boundaries, a wider margin spills onto a ring of cells)
     memory_top_margin_m: float = within(0.003, "[0, 0.05]")  # an unseen remembered top raised by this
