@@ -172,3 +172,33 @@ def test_a_slot_out_of_reach_or_found_taken_is_planned_elsewhere_then_the_box_is
     assert [f.kind for f in ep.failures] == ["set_down"] and "2 slots tried" in ep.failures[0].detail
     assert ep.plans_rejected == 0 and ep.moves == 1  # a masked corner is no veto; the lift back up was a carrying move
     ep.cameras.close()
+
+
+def test_a_box_the_piles_drop_left_outside_is_noted_not_judged_and_a_later_one_is_dropped():
+    """Judged against the simulator's truth: a box on the floor before the robot moves (a heap
+    of large boxes sheds some over the rim as it drops) is `boxes_outside_at_start`, neither a
+    failure nor a lost box; one that leaves the source bin later is `dropped` and lost."""
+    import mujoco
+
+    from cell.config import CellConfig, PileConfig
+    from cell.episode import Episode
+    from cell.episode_config import EpisodeConfig
+
+    ep = Episode(CellConfig(pile=PileConfig(min_boxes=4, fill_ratio=0.0)), EpisodeConfig(policy="bestfit", noise="none"))
+    cell = ep.cell
+
+    def put_outside(box: int, y: float) -> None:
+        qadr = cell.model.jnt_qposadr[cell.model.body_jntadr[cell.box_bodies[box]]]
+        cell.data.qpos[qadr: qadr + 3] = (0.4, y, 0.1)  # between the station and the packing bin
+        mujoco.mj_forward(cell.model, cell.data)
+
+    put_outside(1, -0.1)
+    ep.lost = set()
+    assert not ep.judge_lost(None)  # what the episode does once the pile has dropped
+    assert ep.outside_at_start == {1} and not ep.failures
+    put_outside(2, 0.1)
+    assert ep.judge_lost(0)
+    assert [(f.item, f.kind) for f in ep.failures] == [(0, "dropped")] and "box 2" in ep.failures[0].detail
+    record = ep.record("source_empty", wall_s=0.0, setup_s=0.0)
+    assert (record.boxes_lost, record.boxes_outside_at_start) == (1, 1) and not record.success
+    ep.cameras.close()
