@@ -103,6 +103,10 @@ class EpisodeRecord:
     # error it took out (shift mm, tilt mm per m) or why it could not see the lip
     station_check: dict[str, Any] = field(default_factory=dict)
     end_detail: str = ""  # what perception or the cell said, for the reasons that need it
+    # the failed pick attempts of the item the episode ended on before placing it (as
+    # `items[].pick_attempts_failed`: an `unpickable` end's attempts, or those before a box that
+    # found no fit); [] where the last item was placed
+    end_pick_attempts_failed: list[dict[str, str]] = field(default_factory=list)
     # MuJoCo's warnings in the episode by kind, only those that fired (cell.sim.Cell.physics_warnings);
     # records written before the field read as {}
     physics_warnings: dict[str, int] = field(default_factory=dict)

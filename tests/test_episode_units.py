@@ -202,3 +202,24 @@ def test_a_box_the_piles_drop_left_outside_is_noted_not_judged_and_a_later_one_i
     record = ep.record("source_empty", wall_s=0.0, setup_s=0.0)
     assert (record.boxes_lost, record.boxes_outside_at_start) == (1, 1) and not record.success
     ep.cameras.close()
+
+
+def test_the_attempts_of_the_item_an_episode_ends_on_are_in_its_record():
+    """An `unpickable` end leaves no item record: the failed attempts of the item it ended on go
+    to the episode's `end_pick_attempts_failed`."""
+    from cell.config import CellConfig, PileConfig
+    from cell.episode import Episode
+    from cell.episode_config import EpisodeConfig
+
+    ep = Episode(CellConfig(pile=PileConfig(min_boxes=4, fill_ratio=0.0)), EpisodeConfig(policy="bestfit", noise="none"))
+    tried = [{"kind": "stuck", "tier": "clear", "detail": "held back by the pile"}]
+
+    def nothing_picked():
+        ep.attempts = list(tried)
+        return None, None, "unpickable: every face seen failed"
+
+    ep.pick_and_measure = nothing_picked
+    assert ep.step(0) == "unpickable: every face seen failed"
+    record = ep.record("unpickable", wall_s=0.0, setup_s=0.0)
+    assert record.end_pick_attempts_failed == tried and record.items == []
+    ep.cameras.close()

@@ -125,6 +125,7 @@ class Episode(EpisodeSensing, EpisodePicking, EpisodePlacing, EpisodeJudging, Ep
         # faces left for later (Episode.pick), kept across items: (point, radius, TUBE_BLOCKED or LATER)
         self.later: list[tuple[np.ndarray, float, Tier]] = []
         self.attempts: list[dict[str, str]] = []  # the item's failed pick attempts before the box in hand
+        self.end_attempts: list[dict[str, str]] = []  # ... of the item the episode ended on before placing it
         self.plans_rejected = 0  # the policy's choices the cell's support check vetoed, all items
         # execution metrics (RoboBPP's Execution level): placements that moved an earlier box,
         # carrying moves (placements, put-backs) and those of them that met something hard
@@ -173,6 +174,7 @@ class Episode(EpisodeSensing, EpisodePicking, EpisodePlacing, EpisodeJudging, Ep
         self.item_started = (float(self.cell.data.time), self.cell.tcp_path_m)
         chosen = yield from self.box_to_pack(item)
         if isinstance(chosen, str):
+            self.end_attempts = list(self.attempts)  # no item record holds them
             return chosen
         box, m, choice, view, from_slot = chosen
         in_hand = self.cell.true_box(box), self.cell.payload, self.cell.true_payload()  # for the record

@@ -110,6 +110,7 @@ class EpisodeRecording:
             discretization_loss=round(float(loss), 6),
             boxes_lost=sum(b.location == "elsewhere" and b.index not in self.outside_at_start for b in self.cell.true_boxes()),
             boxes_outside_at_start=len(self.outside_at_start),
+            end_pick_attempts_failed=self.end_attempts,
             end_reason=reason, end_detail=detail[:MAX_DETAIL],
             decision_ms=round(float(np.mean([it["decision_ms"] for it in packed])), 3) if packed else None,
             false_no_fit=self.false_no_fit if reason == "no_fit" else None,
