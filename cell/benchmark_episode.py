@@ -9,6 +9,7 @@ import time
 from typing import Any
 
 from cell.commands.episode_args import episode_config, load_cell_config, positive_episodes
+from cell.item_stream import resolve_checkpoint
 
 TARGET_WALL_S_PER_ITEM = 2.0
 
@@ -35,7 +36,7 @@ def bench_episode(args: Any) -> dict[str, Any]:
         from cell.episode import check_episode_inputs, run_episode
 
         cell_config = load_cell_config(args)
-        cfg = episode_config(args, cell_config)
+        cfg = resolve_checkpoint(cell_config, episode_config(args, cell_config))
         check_episode_inputs(cfg)
         episodes = getattr(args, "episodes", None)
         episodes = positive_episodes(1 if episodes is None else episodes)  # 0 is an error, not one episode

@@ -67,10 +67,17 @@ def describe_buffer(buffer_cm: float, mode: str) -> str:
     return ADAPTIVE if mode == ADAPTIVE else f"{buffer_cm:g} cm {mode}"
 
 
+AUTO_CHECKPOINT = "auto"  # `--checkpoint auto`, the default
+SHIPPED_CHECKPOINT = "shipped"  # `--checkpoint shipped`
+
+
 @dataclass(frozen=True)
 class EpisodeConfig:
     policy: str = "gopt"
-    checkpoint: str = ""  # "": the policy's shipped checkpoint
+    # AUTO_CHECKPOINT: the one in policy/checkpoints/ fine-tuned for the cell, catalog and buffer,
+    # else the shipped one (cell.item_stream.resolve_checkpoint); SHIPPED_CHECKPOINT or "": the
+    # shipped one; else a weights file
+    checkpoint: str = AUTO_CHECKPOINT
     buffer_cm: float = 0.7  # the paper's real-cell buffer (0 and unused when adaptive)
     buffer_mode: str = "per_side"  # BUFFER_MODES
     noise: str = "nominal"  # sensing noise profile (perception.noise)

@@ -27,13 +27,12 @@ from pathlib import Path
 import numpy as np
 
 from cell.config import CellConfig
-from cell.episode_config import EpisodeConfig, describe_buffer
+from cell.episode_config import AUTO_CHECKPOINT, SHIPPED_CHECKPOINT, EpisodeConfig, describe_buffer
 from cell.planning.futures import box_item_cells, future_item_cells
 from cell.scene.catalog import Catalog
 from policy.dataset import Dataset, positive_scale
 from policy.registry import DEFAULT_CHECKPOINTS
 
-AUTO = "auto"  # `--checkpoint auto`
 FACES_STREAM = 0xFACE  # a pile's faces up draw from their own stream of the pile's seed
 CHECKPOINT_DIR = DEFAULT_CHECKPOINTS["gopt"].parent
 # what a checkpoint's stream must share with the cell for `--checkpoint auto` to take it
@@ -141,9 +140,12 @@ def auto_checkpoint(stream: ItemStream | None) -> Path:
 
 
 def resolve_checkpoint(cell_config: CellConfig, cfg: EpisodeConfig) -> EpisodeConfig:
-    """`cfg` with `checkpoint = "auto"` made a file for its cell and buffer: the fine-tuned one or
-    "" (the shipped one); "" for a policy without weights of its own. Other configs as they are."""
-    if cfg.checkpoint != AUTO:
+    """`cfg` with `checkpoint = "auto"` (the default) made a file for its cell and buffer: the
+    fine-tuned one or "" (the shipped one); "" for a policy without weights of its own, and for
+    "shipped". Other configs as they are."""
+    if cfg.checkpoint == SHIPPED_CHECKPOINT:
+        return dataclasses.replace(cfg, checkpoint="")
+    if cfg.checkpoint != AUTO_CHECKPOINT:
         return cfg
     if cfg.policy not in DEFAULT_CHECKPOINTS:
         return dataclasses.replace(cfg, checkpoint="")

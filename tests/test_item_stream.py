@@ -176,6 +176,9 @@ def test_checkpoint_auto_takes_the_one_fine_tuned_for_the_cell(fine_tuned, capsy
     assert [(j.config.policy, j.config.buffer_cm, j.config.checkpoint) for j in jobs] == [
         ("gopt", 0.7, str(fine_tuned)), ("gopt", 0.0, ""), ("bestfit", 0.7, ""), ("bestfit", 0.0, "")]
     assert resolve_checkpoint(cell, EpisodeConfig(checkpoint="x.safetensors")).checkpoint == "x.safetensors"
+    # auto is the episodes' default; "shipped" asks for the shipped weights on a cell that has its own
+    assert resolve_checkpoint(cell, EpisodeConfig()).checkpoint == str(fine_tuned)
+    assert resolve_checkpoint(cell, EpisodeConfig(checkpoint="shipped")).checkpoint == ""
 
 
 def test_a_weighted_stream_is_drawn_as_weighted_and_learned():

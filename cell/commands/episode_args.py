@@ -94,9 +94,9 @@ def add_episode_arguments(parser: argparse.ArgumentParser, grid: bool = False) -
     add_cell_arguments(parser)
     parser.add_argument("--seed", type=seed_arg, help="seed of the first episode (default 0)")
     parser.add_argument("--policy", help="packing policy: gopt (default), a heuristic name or a plug-in package.module:Name")
-    parser.add_argument("--checkpoint", metavar="FILE|auto",
-                        help="policy weights (default: the shipped ones); auto: the ones fine-tuned for this cell, "
-                             "catalog and buffer where policy/checkpoints/ holds them, else the shipped ones")
+    parser.add_argument("--checkpoint", metavar="FILE|auto|shipped",
+                        help="policy weights; auto (the default): the ones fine-tuned for this cell, catalog and "
+                             "buffer where policy/checkpoints/ holds them, else the shipped ones; shipped: the shipped ones")
     parser.add_argument("--max-items", type=max_items_arg, metavar="K",
                         help="stop after K items, K at least 1 (default: the config's, no cap)")
     parser.add_argument("--deliberate", nargs="?", const=DEFAULT_BUDGET_FLAG, default=None, metavar="K,M,D[,P]",

@@ -31,6 +31,7 @@ from cell.episode.recording import EpisodeRecording
 from cell.episode.sensing import BinView, EpisodeSensing
 from cell.episode_config import ADAPTIVE, EpisodeConfig, clearance_per_side
 from cell.ground_truth import fits_on_truth
+from cell.item_stream import resolve_checkpoint
 from cell.planning.calibration import Calibration, calibration_path, load_calibration
 from cell.planning.clearance import PlacedBox
 from cell.planning.futures import future_item_cells
@@ -71,6 +72,7 @@ class Episode(EpisodeSensing, EpisodePicking, EpisodePlacing, EpisodeJudging, Ep
     """The state of one running episode: the cell, its sensors, the policy and the log."""
 
     def __init__(self, cell_config: CellConfig, cfg: EpisodeConfig) -> None:
+        cfg = resolve_checkpoint(cell_config, cfg)  # "auto" (the default): the cell's fine-tuned weights, if any
         self.cfg, self.cell_config = cfg, cell_config
         self.perception = cell_config.perception
         self.policy = make_policy(cfg.policy, cfg.checkpoint or None)  # deliberating: below, with the bin's cells

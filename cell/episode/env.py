@@ -39,6 +39,7 @@ from cell.episode.core import Episode, video_file
 from cell.episode.placing import Decisions
 from cell.episode_config import EpisodeConfig, with_buffer
 from cell.ground_truth import true_utilization
+from cell.item_stream import resolve_checkpoint
 from cell.records import EpisodeRecord
 from cell.video import CellFrames, EpisodeRecorder, VideoOutput, VideoSettings
 from policy.observation import N_EMS, Observation
@@ -76,7 +77,8 @@ class PickAndPackEnv(gym.Env):
         cfg = episode_config or cell_config.episode
         given = {"noise": noise, "seed": seed, "policy": policy, "checkpoint": checkpoint, "max_items": max_items}
         cfg = replace(cfg, **{k: v for k, v in given.items() if v is not None})
-        self.cell_config, self.episode_config = cell_config, cfg if buffer is None else with_buffer(cfg, buffer)
+        cfg = cfg if buffer is None else with_buffer(cfg, buffer)
+        self.cell_config, self.episode_config = cell_config, resolve_checkpoint(cell_config, cfg)
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode {render_mode!r}: this env renders rgb_array frames only")
         self.render_mode, self.video = render_mode, video
