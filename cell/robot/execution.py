@@ -156,22 +156,25 @@ class Execution:
         m, d = self.model, self.data
         ctrl = traj.q + traj.qd * self.ff_gain
         jacp = np.zeros((3, m.nv))
+        # views of `d`'s buffers, found once: mj_step writes into them in place
+        d_ctrl, qfrc, qvel = d.ctrl, d.qfrc_applied, d.qvel
+        tcp, rot = d.site_xpos[self.tcp_site], d.site_xmat[self.tcp_site].reshape(3, 3)
+        compensate = self.config.robot.gravity_compensation
         for k in range(traj.duration_steps):
-            d.ctrl[self.arm_act] = ctrl[k]
+            d_ctrl[self.arm_act] = ctrl[k]
             self.q_ref = traj.q[k]
             held = self.suction.held
             if held is None:
                 self.payload = None  # the vacuum switch tells the controller the cup is empty
-            if self.payload is not None and self.config.robot.gravity_compensation:
-                pos, rot = d.site_xpos[self.tcp_site], d.site_xmat[self.tcp_site].reshape(3, 3)
-                mujoco.mj_jac(m, d, jacp, None, pos + rot @ self.payload.com, self.suction.tool_body)
-                d.qfrc_applied[self.arm_vadr] = -jacp[:, self.arm_vadr].T @ (self.payload.mass * m.opt.gravity)
+            if self.payload is not None and compensate:
+                mujoco.mj_jac(m, d, jacp, None, tcp + rot @ self.payload.com, self.suction.tool_body)
+                qfrc[self.arm_vadr] = -jacp[:, self.arm_vadr].T @ (self.payload.mass * m.opt.gravity)
             else:
-                d.qfrc_applied[self.arm_vadr] = 0.0
-            tcp = d.site_xpos[self.tcp_site]
-            x, y, z = tcp[0], tcp[1], tcp[2]
+                qfrc[self.arm_vadr] = 0.0
+            x, y, z = tcp.tolist()
             mujoco.mj_step(m, d)
-            self.tcp_path_m += math.sqrt((tcp[0] - x) ** 2 + (tcp[1] - y) ** 2 + (tcp[2] - z) ** 2)
+            x1, y1, z1 = tcp.tolist()
+            self.tcp_path_m += math.sqrt((x1 - x) ** 2 + (y1 - y) ** 2 + (z1 - z) ** 2)
             self.wrist.step()
             if held is not None:
                 self.suction.track_load()
@@ -179,7 +182,7 @@ class Execution:
                 observer()
             if watch is not None and monitor is not None:
                 v = self.box_vadr[watch]
-                monitor.speeds.append(float(np.linalg.norm(d.qvel[v : v + 3])))
+                monitor.speeds.append(_norm3(qvel[v: v + 3]))
             if monitor is not None and held is not None:
                 if k % MONITOR_EVERY == 0 and self._held_touches(held):
                     for name, force in self.box_contacts(held):
@@ -195,7 +198,7 @@ class Execution:
             if stop is not None and stop():  # guarded move: stop where the arm is, do not push on
                 self.stopped_at = d.time
                 self.q_ref = d.qpos[self.arm_qadr].copy()
-                d.ctrl[self.arm_act] = self.q_ref
+                d_ctrl[self.arm_act] = self.q_ref
                 return
 
     def _region_of(self, pos: np.ndarray) -> str:
@@ -214,3 +217,9 @@ class Execution:
             if abs(q[j] + 2 * np.pi * k) <= 2 * np.pi - UNWRAP_MARGIN:
                 out[j] = q[j] + 2 * np.pi * k
         return out
+
+
+def _norm3(v: np.ndarray) -> float:
+    """`np.linalg.norm` of a 3-vector, the same bits (its dot product sums in order) without its overhead."""
+    a, b, c = v.tolist()
+    return math.sqrt(a * a + b * b + c * c)

@@ -84,6 +84,10 @@ class WristSensor:
         force, torque = (model.sensor(name).id for name in sensors)
         self.force_adr, self.torque_adr = int(model.sensor_adr[force]), int(model.sensor_adr[torque])
         self.tcp_site, self.dt = tcp_site, float(model.opt.timestep)
+        # the arrays read every physics step, as views of `data`'s buffers (found once, not per step)
+        self._true_adr = np.r_[self.force_adr: self.force_adr + 3, self.torque_adr: self.torque_adr + 3]
+        self._sensordata, self._tcp_pos = data.sensordata, data.site_xpos[tcp_site]
+        self._tcp_rot = data.site_xmat[tcp_site].reshape(3, 3)
         cup_distance = float(model.site_pos[tcp_site][2])  # the sensor sits at the tool body's origin
         # the tool is the cell's own hardware: its mass and centre of mass are known exactly
         self.tool = Payload(float(model.body_mass[tool_body]), model.body_ipos[tool_body].copy() - [0, 0, cup_distance])
@@ -92,40 +96,50 @@ class WristSensor:
         self.sigma = np.array([sf] * 3 + [st] * 3)
         self.drift_step = np.array([config.force_drift_n_per_sqrt_s] * 3 + [config.torque_drift_nm_per_sqrt_s] * 3) * math.sqrt(self.dt)
         self.range = np.array([config.force_range_n] * 3 + [config.torque_range_nm] * 3)
+        self._neg_range = -self.range
         self.bias = rng.normal(0.0, 1.0, 6) * np.array([config.force_accuracy_n / 2] * 3 + [config.torque_accuracy_nm / 2] * 3)
         self.alpha = 1.0 - math.exp(-2.0 * math.pi * config.cutoff_hz * self.dt)
+        self._dt2 = self.dt ** 2
         # the TCP's last two positions (forward kinematics of the joint encoders): its
         # acceleration, filtered and delayed as the wrench is, takes the tool's and the
         # payload's inertia out of the reading (a descent's first 20 ms read 5 N of push)
-        self.tcp_track = [data.site_xpos[tcp_site].copy(), data.site_xpos[tcp_site].copy()]
+        self.tcp_track = [self._tcp_pos.copy(), self._tcp_pos.copy()]
         self.filtered = np.concatenate([self._raw(np.zeros(6)), np.zeros(3)])  # wrench (6), TCP acceleration (3)
         delay = int(round(config.latency_s / self.dt))
         self.delayed: deque[np.ndarray] = deque([self.filtered.copy()] * (delay + 1), maxlen=delay + 1)
         self.offset = np.zeros(6)  # what zero() took out
         self.saturated = False  # the last reading clipped on some axis (the robot sees that it did)
-        self._noise, self._next = np.zeros((0, 12)), 0
+        self._noise, self._drift, self._next = np.zeros((0, 6)), np.zeros((0, 6)), 0
+        self._signal = np.zeros(9)  # this step's clipped wrench and TCP acceleration, before the filter
+        self._lever_tool = self.cup + self.tool.com  # flange -> the tool's centre of mass
 
     def _raw(self, noise: np.ndarray) -> np.ndarray:
-        d = self.data
-        true = np.concatenate([d.sensordata[self.force_adr: self.force_adr + 3],
-                               d.sensordata[self.torque_adr: self.torque_adr + 3]])
-        return true + self.bias + noise
+        return self._sensordata[self._true_adr] + self.bias + noise
+
+    def _draw_block(self) -> None:
+        """The next `NOISE_BLOCK` steps' white noise and drift increments, scaled at once."""
+        draw, self._next = self.rng.normal(0.0, 1.0, (NOISE_BLOCK, 12)), 0
+        self._noise, self._drift = draw[:, :6] * self.sigma, draw[:, 6:] * self.drift_step
 
     def step(self) -> None:
         """One physics step of the signal chain: drift, noise, range, filter, delay."""
         if self._next >= len(self._noise):
-            self._noise, self._next = self.rng.normal(0.0, 1.0, (NOISE_BLOCK, 12)), 0
-        draw = self._noise[self._next]
+            self._draw_block()
+        k = self._next
         self._next += 1
-        self.bias += self.drift_step * draw[6:]
-        raw = self._raw(self.sigma * draw[:6])
-        clipped = np.clip(raw, -self.range, self.range)
+        self.bias += self._drift[k]
+        raw = self._raw(self._noise[k])
+        signal = self._signal
+        clipped = np.minimum(np.maximum(raw, self._neg_range), self.range)
         self.saturated = bool((clipped != raw).any())
-        pos = self.data.site_xpos[self.tcp_site].copy()
+        pos = self._tcp_pos.copy()
         before, last = self.tcp_track
-        accel = (pos - 2.0 * last + before) / self.dt ** 2
+        signal[:6] = clipped
+        signal[6:] = (pos - 2.0 * last + before) / self._dt2
         self.tcp_track = [last, pos]
-        self.filtered += self.alpha * (np.concatenate([clipped, accel]) - self.filtered)
+        signal -= self.filtered
+        signal *= self.alpha
+        self.filtered += signal
         self.delayed.append(self.filtered.copy())
 
     def reading(self) -> np.ndarray:
@@ -145,13 +159,17 @@ class WristSensor:
         moment = -wrench[3:] - _cross(self.cup, force)
         return force, moment
 
+    def external_force(self, payload: Payload | None) -> np.ndarray:
+        """`external`'s force alone, the same bits: what the guarded moves read every physics step."""
+        return -(self.delayed[0][:3] - self.offset[:3] - self._expected_force(self._weights(payload)))
+
     def push(self, payload: Payload | None) -> float:
         """N pressing the cup back towards the flange (a contact below it), beyond `payload`'s weight."""
-        return float(-self.external(payload)[0][2])
+        return float(-self.external_force(payload)[2])
 
     def side_force(self, payload: Payload | None) -> float:
         """N of external force across the cup's axis, beyond `payload`'s weight and inertia."""
-        force = self.external(payload)[0]
+        force = self.external_force(payload)
         return math.hypot(force[0], force[1])
 
     def away_from_contact(self, payload: Payload | None, below: float) -> np.ndarray:
@@ -179,17 +197,30 @@ class WristSensor:
         force, moment = self.external(None)
         return float(force[2]), float(np.linalg.norm(moment))
 
-    def _expected(self, payload: Payload | None) -> np.ndarray:
-        """The arm's wrench on the tool against the weight and the inertia of the tool and
+    def _weights(self, payload: Payload | None) -> list[tuple[np.ndarray, np.ndarray]]:
+        """(lever from the flange, weight and inertia in the sensor frame) of the tool and of
         `payload` (the TCP's acceleration as the encoders give it, as late as the reading)."""
-        rot = self.data.site_xmat[self.tcp_site].reshape(3, 3)  # the tool's axes, from the joint encoders
-        gravity = rot.T @ (self.model.opt.gravity - self.delayed[0][6:])  # m/s^2 in the sensor frame
-        wrench = np.zeros(6)
-        for body in (self.tool, payload):
-            if body is not None and body.mass > 0:
-                weight = body.mass * gravity
-                wrench -= np.concatenate([weight, _cross(self.cup + body.com, weight)])
-        return wrench
+        gravity = self._tcp_rot.T @ (self.model.opt.gravity - self.delayed[0][6:])  # m/s^2 in the sensor frame
+        weights = [(self._lever_tool, self.tool.mass * gravity)] if self.tool.mass > 0 else []
+        if payload is not None and payload.mass > 0:
+            weights.append((self.cup + payload.com, payload.mass * gravity))
+        return weights
+
+    @staticmethod
+    def _expected_force(weights: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+        """The force part of `_expected`."""
+        force = np.zeros(3)
+        for _, weight in weights:
+            force -= weight
+        return force
+
+    def _expected(self, payload: Payload | None) -> np.ndarray:
+        """The arm's wrench on the tool against the weight and the inertia of the tool and `payload`."""
+        weights = self._weights(payload)
+        torque = np.zeros(3)
+        for lever, weight in weights:
+            torque -= _cross(lever, weight)
+        return np.concatenate([self._expected_force(weights), torque])
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
