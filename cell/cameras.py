@@ -9,7 +9,8 @@ reported missing (0), as a real sensor reports out-of-range pixels.
 
 from __future__ import annotations
 
-import copy
+import contextlib
+from typing import Iterator
 
 import cv2
 import mujoco
@@ -19,7 +20,7 @@ from perception.camera import DepthFrame, Intrinsics, Pose
 from policy.errors import InputError
 
 _GL_TO_CV = np.diag([1.0, -1.0, -1.0])
-HIDDEN_GROUP = 5  # the geom group the self-filter's own model puts every other geom in (not rendered)
+HIDDEN_GROUP = 5  # the geom group every other geom goes to while the self-filter renders (not drawn)
 
 
 def camera_id(model: mujoco.MjModel, name: str) -> int:
@@ -47,10 +48,6 @@ class CameraRenderer:
     def __init__(self, model: mujoco.MjModel) -> None:
         self.model = model
         self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
-        # the self-filter's own model (the scene's with every geom but the given ones hidden)
-        # and its renderers, per geom set and image size
-        self._own_models: dict[tuple[int, ...], mujoco.MjModel] = {}
-        self._own_renderers: dict[tuple[tuple[int, ...], int, int], mujoco.Renderer] = {}
         self._option = mujoco.MjvOption()
         self._option.sitegroup[:] = 0  # sites are markers, not surfaces a sensor sees
         self._far = float(model.vis.map.zfar * model.stat.extent)
@@ -70,22 +67,20 @@ class CameraRenderer:
             self._renderers[key] = mujoco.Renderer(self.model, height=height, width=width)
         return self._renderers[key]
 
-    def _own_renderer(self, geoms: np.ndarray, width: int, height: int) -> mujoco.Renderer:
-        """A renderer of a copy of the model in which only `geoms` are drawn: every other geom
-        goes to a group the option does not show (geom groups are drawing only; the copy is
-        never simulated, it is posed from the scene's data, i.e. the joints)."""
-        own = tuple(sorted(int(g) for g in np.asarray(geoms).ravel()))
-        key = (own, width, height)
-        if key not in self._own_renderers:
-            self._check_size(width, height)
-            if own not in self._own_models:
-                model = copy.copy(self.model)
-                others = np.ones(model.ngeom, dtype=bool)
-                others[list(own)] = False
-                model.geom_group[others] = HIDDEN_GROUP
-                self._own_models[own] = model
-            self._own_renderers[key] = mujoco.Renderer(self._own_models[own], height=height, width=width)
-        return self._own_renderers[key]
+    @contextlib.contextmanager
+    def _alone(self, geoms: np.ndarray) -> Iterator[None]:
+        """Only `geoms` drawn while in it: every other geom goes to a group the option does not
+        show (geom groups are drawing only; nothing steps the physics meanwhile). The scene's
+        own renderer then draws the self-filter's views: a renderer of a model copy cost 0.2 s
+        of set-up per episode and geom set."""
+        groups = self.model.geom_group.copy()
+        others = np.ones(self.model.ngeom, dtype=bool)
+        others[np.asarray(geoms, dtype=int).ravel()] = False
+        self.model.geom_group[others] = HIDDEN_GROUP
+        try:
+            yield
+        finally:
+            self.model.geom_group[:] = groups
 
     def render(
         self, data: mujoco.MjData, camera: str, width: int, height: int, rgb: bool = False
@@ -118,8 +113,9 @@ class CameraRenderer:
         (what the robot hides stays unseen, and so do the pixels of whatever lies in front of
         it there); a self-filter pads its model, as the silhouette's edge pixels mix it with
         what is behind."""
-        r = self._own_renderer(geoms, width, height)
-        r.update_scene(data, camera=camera_id(self.model, camera), scene_option=self._option)
+        r = self._renderer(width, height)
+        with self._alone(geoms):
+            r.update_scene(data, camera=camera_id(self.model, camera), scene_option=self._option)
         r.enable_segmentation_rendering()
         seg = r.render()
         r.disable_segmentation_rendering()
@@ -132,8 +128,9 @@ class CameraRenderer:
         """(height, width) float32: the depth `geoms` alone show in `camera`'s view at the pose
         `data` gives them (0 where they are not): the robot's model rendered at its joints, the
         depth its own surfaces would be seen at where nothing stands in front of them."""
-        r = self._own_renderer(geoms, width, height)
-        r.update_scene(data, camera=camera_id(self.model, camera), scene_option=self._option)
+        r = self._renderer(width, height)
+        with self._alone(geoms):
+            r.update_scene(data, camera=camera_id(self.model, camera), scene_option=self._option)
         r.enable_depth_rendering()
         depth = r.render().astype(np.float32)
         r.disable_depth_rendering()
@@ -141,7 +138,6 @@ class CameraRenderer:
         return depth
 
     def close(self) -> None:
-        for r in (*self._renderers.values(), *self._own_renderers.values()):
+        for r in self._renderers.values():
             r.close()
         self._renderers.clear()
-        self._own_renderers.clear()

@@ -16,6 +16,7 @@ from dataclasses import dataclass, fields, replace
 
 import cv2
 import numpy as np
+from numba import njit
 
 from perception.camera import DepthFrame, Pose, valid_depth
 from policy.errors import InputError
@@ -130,18 +131,31 @@ def _edge_band(depth: np.ndarray, jump: float, width: int) -> np.ndarray:
     return step
 
 
-def _stereo_occlusion(depth: np.ndarray, f_px: float, baseline: float) -> np.ndarray:
+def _stereo_occlusion(depth: np.ndarray, valid: np.ndarray, f_px: float, baseline: float) -> np.ndarray:
     """Pixels the second imager cannot see. As on the D400 series, depth is given in the
     left imager and the right one sits `baseline` further along +x (rectified pair):
     a point lands at u - f B / z there, and is hidden when a nearer pixel to its right
-    lands at or left of it, which leaves the invalid band on the left of near objects."""
-    d = np.where(valid_depth(depth), depth, np.inf)
-    u = np.arange(depth.shape[1], dtype=np.float64)[None, :]
-    shifted = u - f_px * baseline / d
-    reach = np.minimum.accumulate(np.where(np.isfinite(d), shifted, np.inf)[:, ::-1], axis=1)[:, ::-1]
-    blocked = np.zeros(depth.shape, dtype=bool)
-    blocked[:, :-1] = reach[:, 1:] < shifted[:, :-1] - 0.5
-    return blocked & np.isfinite(d)
+    lands at or left of it, which leaves the invalid band on the left of near objects.
+    `valid`: `valid_depth(depth)`."""
+    shifted = (f_px * baseline / np.where(valid, depth, np.inf)).astype(np.float64)  # f B / z in float32, as numpy divides it
+    np.subtract(np.arange(depth.shape[1], dtype=np.float64)[None, :], shifted, out=shifted)
+    return _hidden_kernel(shifted, valid)
+
+
+@njit(cache=True, nogil=True)
+def _hidden_kernel(shifted, valid):  # pragma: no cover - compiled
+    """The valid pixels some valid pixel to their right lands left of (by 0.5 px) in the
+    second imager: one right-to-left pass per row keeping the running minimum (numpy's
+    `minimum.accumulate` along a row took 2 ms a frame)."""
+    h, w = shifted.shape
+    blocked = np.zeros((h, w), dtype=np.bool_)
+    for i in range(h):
+        reach = np.inf
+        for j in range(w - 1, -1, -1):
+            blocked[i, j] = valid[i, j] and reach < shifted[i, j] - 0.5
+            if valid[i, j] and shifted[i, j] < reach:
+                reach = shifted[i, j]
+    return blocked
 
 
 def noisy_depth(depth: np.ndarray, f_px: float, cfg: NoiseConfig, rng: np.random.Generator) -> np.ndarray:
@@ -150,18 +164,27 @@ def noisy_depth(depth: np.ndarray, f_px: float, cfg: NoiseConfig, rng: np.random
     valid = valid_depth(depth)
     lost = ~valid
     if cfg.stereo_baseline_m > 0:
-        lost |= _stereo_occlusion(depth, f_px, cfg.stereo_baseline_m)
+        lost |= _stereo_occlusion(depth, valid, f_px, cfg.stereo_baseline_m)
     if cfg.edge_missing_prob > 0:
         lost |= _edge_band(depth, cfg.edge_jump_m, cfg.edge_width_px) & (rng.random(depth.shape) < cfg.edge_missing_prob)
     if cfg.missing_rate > 0:
         lost |= rng.random(depth.shape) < cfg.missing_rate
     z = np.where(valid, depth, 0.0).astype(np.float64)
-    sigma = cfg.depth_sigma_base_m + cfg.depth_sigma_z2_per_m * z * z
-    if np.any(sigma > 0):
-        z = z + sigma * rng.standard_normal(depth.shape)
+    if cfg.depth_sigma_base_m > 0 or (cfg.depth_sigma_z2_per_m > 0 and valid.any()):  # some sigma > 0
+        sigma = z * cfg.depth_sigma_z2_per_m
+        sigma *= z
+        sigma += cfg.depth_sigma_base_m
+        noise = rng.standard_normal(depth.shape)
+        noise *= sigma
+        z += noise
     if cfg.depth_quantum_m > 0:
-        z = np.round(z / cfg.depth_quantum_m) * cfg.depth_quantum_m
-    return np.where(lost | (z <= 0), 0.0, z).astype(np.float32)
+        z /= cfg.depth_quantum_m
+        np.round(z, out=z)
+        z *= cfg.depth_quantum_m
+    lost |= z <= 0
+    out = z.astype(np.float32)
+    out[lost] = 0.0
+    return out
 
 
 def rotation_from_vector(rotvec: np.ndarray) -> np.ndarray:
