@@ -20,10 +20,11 @@ import sys
 import time
 from collections import defaultdict
 
-# (module, attribute path, stage); a function is replaced in every module that imported it
+# (module, attribute path, stage): each method on the class that defines it (`Cell` and `Episode`
+# compose theirs from mixins); a function is replaced in every module that imported it
 STAGES = [
     ("mujoco", "mj_step", "physics: mj_step"),
-    ("cell.sim", "Cell._execute", "controller loop (per step, Python)"),
+    ("cell.robot.execution", "Execution._execute", "controller loop (per step, Python)"),
     ("cell.robot.force_torque", "WristSensor.step", "wrist sensor (per step)"),
     ("cell.robot.motion", "ArmIK.solve", "IK"),
     ("cell.robot.motion", "ArmIK.line", "IK"),
@@ -32,10 +33,10 @@ STAGES = [
     ("cell.cameras", "CameraRenderer.render", "render: depth"),
     ("cell.cameras", "CameraRenderer.silhouette", "render: self-filter silhouette"),
     ("cell.cameras", "CameraRenderer._renderer", "render: renderer creation"),
-    ("cell.cameras", "CameraRenderer._own_renderer", "render: renderer creation"),
+    ("cell.cameras", "CameraRenderer.own_depth", "render: own depth (station check)"),
     ("perception.noise", "SensorNoise.frame", "sensor noise"),
     ("perception.temporal", "expose", "exposure averaging"),
-    ("cell.episode", "Episode.look", "look (self-filter mask)"),
+    ("cell.episode.sensing", "EpisodeSensing.look", "look (self-filter mask)"),
     ("perception.picking", "choose_pick", "perception: pick detection"),
     ("perception.picking", "pile_top", "perception: pile top"),
     ("perception.picking", "bin_points", "perception: depth -> bin points"),
@@ -48,19 +49,19 @@ STAGES = [
     ("perception.heightmap", "build_heightmap", "perception: packing heightmap"),
     ("policy.observation", "build_observation", "planning: EMS + observation"),
     ("policy.gopt_agent", "GOPTPolicy.select", "planning: GOPT network"),
-    ("cell.episode", "Episode.planning", "planning: support and fit"),
+    ("cell.episode.placing", "EpisodePlacing.planning", "planning: support and fit"),
     ("cell.ground_truth", "true_heightmap", "judge and record"),
     ("cell.failures", "judge_placed", "judge and record"),
     ("cell.ground_truth", "fits_on_truth", "judge and record"),
-    ("cell.episode", "Episode.record", "judge and record"),
+    ("cell.episode.recording", "EpisodeRecording.record", "judge and record"),
     ("cell.sim", "Cell.__init__", "set-up: scene and pile"),
-    ("cell.sim", "Cell.settle", "settle (Python)"),
-    ("cell.sim", "Cell.pick", "robot tasks (Python)"),
-    ("cell.sim", "Cell.place", "robot tasks (Python)"),
-    ("cell.sim", "Cell.present_at_station", "robot tasks (Python)"),
-    ("cell.sim", "Cell.put_back", "robot tasks (Python)"),
-    ("cell.sim", "Cell.park", "robot tasks (Python)"),
-    ("cell.episode", "Episode.__init__", "set-up: policy, cameras, first decision"),
+    ("cell.robot.execution", "Execution.settle", "settle (Python)"),
+    ("cell.robot.picking", "Picking.pick", "robot tasks (Python)"),
+    ("cell.robot.placing", "Placing.place", "robot tasks (Python)"),
+    ("cell.robot.station", "Station.present_at_station", "robot tasks (Python)"),
+    ("cell.robot.picking", "Picking.put_back", "robot tasks (Python)"),
+    ("cell.robot.station", "Station.park", "robot tasks (Python)"),
+    ("cell.episode.core", "Episode.__init__", "set-up: policy, cameras, first decision"),
 ]
 SETUP = "Episode.__init__"  # what runs inside it is the episode's set-up
 

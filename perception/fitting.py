@@ -36,3 +36,25 @@ def min_area_rect(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     if np.linalg.norm(e1) < np.linalg.norm(e2):
         e1, e2 = e2, e1
     return np.array(rect[0], dtype=np.float64), e1, e2
+
+
+def percentiles(a: np.ndarray, q: tuple[float, ...]) -> np.ndarray:
+    """`np.percentile(a, q)` of a 1-D float array (linear method), the same bits: its steps
+    (the partition at the same indices, its interpolation) without its per-call overhead, as
+    the rim registration takes three percentiles of each of some 160 short pieces a frame."""
+    n = len(a)
+    virtual = (n - 1) * (np.asarray(q, dtype=np.float64) / 100)
+    below = np.floor(virtual).astype(np.intp)
+    above = below + 1
+    last = virtual >= n - 1
+    below[last] = above[last] = -1
+    part = np.array(a, dtype=np.float64)
+    part.partition(np.unique(np.concatenate(([0, -1], below, above))))
+    if np.isnan(part[-1]):
+        return np.full(len(virtual), np.nan)
+    t = virtual - below
+    lo, hi = part[below], part[above]
+    diff = hi - lo
+    out = lo + diff * t
+    np.subtract(hi, diff * (1 - t), out=out, where=t >= 0.5)
+    return out

@@ -23,6 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from perception.fitting import percentiles
+
 
 @dataclass(frozen=True)
 class RimShiftConfig:
@@ -54,7 +56,7 @@ def _wall_centre(across: np.ndarray, along: np.ndarray, outward: float, cfg: Rim
     for a, b in zip(starts, ends):
         if b - a < cfg.min_points:
             continue
-        lo, mid, hi = np.percentile(across[a:b], (5, 50, 95))
+        lo, mid, hi = percentiles(across[a:b], (5, 50, 95))
         outer = hi if outward > 0 else lo
         if hi - lo <= cfg.wall_thickness_m + cfg.max_spread_m:
             clean.append(mid)

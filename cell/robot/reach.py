@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from typing import TYPE_CHECKING
 
 import mujoco
@@ -19,9 +20,16 @@ if TYPE_CHECKING:
 
 def arm_ik(config: CellConfig) -> ArmIK:
     """The IK on the cell's arm-only model (arm, tool and static geometry, no boxes)."""
-    arena, names = compose(config, None)
-    model = compile_model(arena, names)
+    model, names = _arm_model(config)
     return ArmIK(model, names.tcp_site, config.motion, _avoid_pairs(model, names))
+
+
+@functools.lru_cache(maxsize=8)
+def _arm_model(config: CellConfig) -> tuple[mujoco.MjModel, SceneNames]:
+    """The arm-only model, compiled once per config and process: the CLI's reach check and every
+    episode's cell would each compile the same one (0.34 s). Shared: the IK only reads it."""
+    arena, names = compose(config, None)
+    return compile_model(arena, names), names
 
 
 def region_seeds(ik: ArmIK, config: CellConfig, catalog: Catalog) -> dict[str, np.ndarray]:
