@@ -231,6 +231,10 @@ def _fit_face(pts: np.ndarray, band: float) -> TopFace:
         keep = np.abs(res) < (max(3.0 * robust_sigma(res), band) if i == 0 else band)
         if keep.sum() < 3:
             break
+        if keep.all():  # the same points fit the same plane, and a next pass within `band` keeps them all again
+            if i > 0:
+                break
+            continue
         pts = pts[keep]
         c, ab = _plane(pts)
     res = pts[:, 2] - c[2] - (pts[:, :2] - c[:2]) @ ab
@@ -276,8 +280,10 @@ def detect_top_faces(frame: DepthFrame, grid: BinGrid, cfg: PickConfig = PickCon
     candidate = inside & ~steep & ~_step_edges(z, cfg.edge_step_m)
     mask = candidate & ~_creases(normals, cfg.normal_px, cfg.crease_deg, cfg.crease_noise_factor, candidate)
     n, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=4, ltype=cv2.CV_16U)
-    big = [k for k in range(1, n) if stats[k, cv2.CC_STAT_AREA] >= cfg.min_face_px // 2]
-    labels = np.where(np.isin(labels, big), labels, 0).astype(np.uint16)
+    big = (np.flatnonzero(stats[1:, cv2.CC_STAT_AREA] >= cfg.min_face_px // 2) + 1).tolist()
+    kept = np.zeros(n, dtype=bool)
+    kept[big] = True
+    labels = np.where(kept[labels], labels, 0).astype(np.uint16)  # a lookup by label: np.isin sorted the image
     # the crease test blurs over normal_px pixels: give that band back to its faces
     kernel = np.ones((3, 3), np.uint8)
     for _ in range(cfg.normal_px):

@@ -110,7 +110,9 @@ def surface_normals(xyz: np.ndarray, k: int) -> np.ndarray:
     np.subtract(du[2] * dv[0], du[0] * dv[2], out=inner[1])
     np.subtract(du[0] * dv[1], du[1] * dv[0], out=inner[2])
     with np.errstate(invalid="ignore", divide="ignore"):
-        n /= np.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]) * np.where(n[2] < 0, -1.0, 1.0)
+        norm = np.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2])
+        np.negative(norm, out=norm, where=n[2] < 0)  # pointing up
+        n /= norm  # in float32: the same bits as dividing in float64 and rounding (53 >= 2 * 24 + 2 bits)
     return n
 
 

@@ -36,10 +36,13 @@ def temporal_mean(frames: Sequence[DepthFrame]) -> DepthFrame:
     pixel missing in half of them or more is missing (0). Pose and intrinsics: the first's."""
     if len(frames) == 1:
         return frames[0]
-    depths = np.stack([np.asarray(f.depth, dtype=np.float64) for f in frames])
-    valid = valid_depth(depths)
-    count = valid.sum(axis=0)
-    total = np.where(valid, depths, 0.0).sum(axis=0)
+    shape = np.shape(frames[0].depth)
+    count, total = np.zeros(shape, dtype=np.int64), np.zeros(shape)
+    for f in frames:  # summed frame by frame in float64, as a sum over a stack of them is
+        depth = np.asarray(f.depth)
+        valid = valid_depth(depth)
+        count += valid
+        total += np.where(valid, depth, 0.0)
     mean = np.where(2 * count > len(frames), total / np.maximum(count, 1), 0.0)
     return replace(frames[0], depth=mean.astype(np.asarray(frames[0].depth).dtype))
 
