@@ -42,6 +42,19 @@ def camera_pose(data: mujoco.MjData, cam: int) -> Pose:
     return Pose(data.cam_xmat[cam].reshape(3, 3) @ _GL_TO_CV, data.cam_xpos[cam].copy())
 
 
+def _single_sample_renderer(model: mujoco.MjModel, width: int, height: int) -> mujoco.Renderer:
+    """A renderer without the model's multisampling (`offsamples`, read once, here): it smooths
+    colour edges only, and the depth and segmentation the cameras read come out the same bits
+    without it (every render of seeds 0 to 2 and the paper cell's seed 2 compared), a quarter
+    faster in llvmpipe."""
+    quality = model.vis.quality
+    samples, quality.offsamples = quality.offsamples, 0
+    try:
+        return mujoco.Renderer(model, height=height, width=width)
+    finally:
+        quality.offsamples = samples
+
+
 class CameraRenderer:
     """Renders frames from one model; keeps one `mujoco.Renderer` per image size."""
 
@@ -64,7 +77,7 @@ class CameraRenderer:
         key = (width, height)
         if key not in self._renderers:
             self._check_size(width, height)
-            self._renderers[key] = mujoco.Renderer(self.model, height=height, width=width)
+            self._renderers[key] = _single_sample_renderer(self.model, width, height)
         return self._renderers[key]
 
     @contextlib.contextmanager
