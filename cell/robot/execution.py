@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING, Callable
 import mujoco
 import numpy as np
 
+from cell.robot.force_torque import norm3
 from cell.robot.motion import ArmIK, IKFailure, TcpPose, Trajectory, time_scale
 from cell.scene.bins import regions
 
@@ -101,6 +102,8 @@ class Execution:
 
     def _held_touches(self, box: int) -> bool:
         d = self.data
+        if not d.ncon:
+            return False
         geoms = d.contact.geom[: d.ncon]
         mine = (geoms == self.box_geoms[box]).any(axis=1) & ~(geoms == self.suction.cup_geom).any(axis=1)
         return bool(mine.any())
@@ -160,17 +163,18 @@ class Execution:
         d_ctrl, qfrc, qvel = d.ctrl, d.qfrc_applied, d.qvel
         tcp, rot = d.site_xpos[self.tcp_site], d.site_xmat[self.tcp_site].reshape(3, 3)
         compensate = self.config.robot.gravity_compensation
+        act, vadr = _as_slice(self.arm_act), _as_slice(self.arm_vadr)
         for k in range(traj.duration_steps):
-            d_ctrl[self.arm_act] = ctrl[k]
+            d_ctrl[act] = ctrl[k]
             self.q_ref = traj.q[k]
             held = self.suction.held
             if held is None:
                 self.payload = None  # the vacuum switch tells the controller the cup is empty
             if self.payload is not None and compensate:
                 mujoco.mj_jac(m, d, jacp, None, tcp + rot @ self.payload.com, self.suction.tool_body)
-                qfrc[self.arm_vadr] = -jacp[:, self.arm_vadr].T @ (self.payload.mass * m.opt.gravity)
+                qfrc[vadr] = -jacp[:, self.arm_vadr].T @ (self.payload.mass * m.opt.gravity)
             else:
-                qfrc[self.arm_vadr] = 0.0
+                qfrc[vadr] = 0.0
             x, y, z = tcp.tolist()
             mujoco.mj_step(m, d)
             x1, y1, z1 = tcp.tolist()
@@ -182,7 +186,7 @@ class Execution:
                 observer()
             if watch is not None and monitor is not None:
                 v = self.box_vadr[watch]
-                monitor.speeds.append(_norm3(qvel[v: v + 3]))
+                monitor.speeds.append(norm3(qvel[v: v + 3]))
             if monitor is not None and held is not None:
                 if k % MONITOR_EVERY == 0 and self._held_touches(held):
                     for name, force in self.box_contacts(held):
@@ -198,7 +202,7 @@ class Execution:
             if stop is not None and stop():  # guarded move: stop where the arm is, do not push on
                 self.stopped_at = d.time
                 self.q_ref = d.qpos[self.arm_qadr].copy()
-                d_ctrl[self.arm_act] = self.q_ref
+                d_ctrl[act] = self.q_ref
                 return
 
     def _region_of(self, pos: np.ndarray) -> str:
@@ -219,7 +223,10 @@ class Execution:
         return out
 
 
-def _norm3(v: np.ndarray) -> float:
-    """`np.linalg.norm` of a 3-vector, the same bits (its dot product sums in order) without its overhead."""
-    a, b, c = v.tolist()
-    return math.sqrt(a * a + b * b + c * c)
+
+def _as_slice(index: np.ndarray) -> slice | np.ndarray:
+    """`index` as a slice where it is a run of consecutive indices (the arm's joints and
+    actuators are): assigning through one costs a third of a fancy index, every physics step."""
+    if len(index) and np.array_equal(index, np.arange(index[0], index[0] + len(index))):
+        return slice(int(index[0]), int(index[0]) + len(index))
+    return index

@@ -195,7 +195,7 @@ class WristSensor:
         """What hangs on the cup, all of it (the held box's weight included): pull N along the
         cup axis, moment N m at the cup face; as `Suction.hold_load` is the truth of."""
         force, moment = self.external(None)
-        return float(force[2]), float(np.linalg.norm(moment))
+        return float(force[2]), norm3(moment)
 
     def _weights(self, payload: Payload | None) -> list[tuple[np.ndarray, np.ndarray]]:
         """(lever from the flange, weight and inertia in the sensor frame) of the tool and of
@@ -225,5 +225,12 @@ class WristSensor:
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """a x b of two 3-vectors, the same bits as `np.cross` at a tenth of its cost (it runs
-    twice a physics step)."""
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+    twice a physics step), on floats: numpy's scalars cost more than the products."""
+    (a0, a1, a2), (b0, b1, b2) = a.tolist(), b.tolist()
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
+def norm3(v: np.ndarray) -> float:
+    """`np.linalg.norm` of a 3-vector, the same bits (its dot product sums in order) without its overhead."""
+    a, b, c = v.tolist()
+    return math.sqrt(a * a + b * b + c * c)

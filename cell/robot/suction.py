@@ -16,13 +16,13 @@ the box when that load passes the cup's pull or peel-moment limit, as a real cup
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import mujoco
 import numpy as np
 
 from cell.config import SuctionConfig
+from cell.robot.force_torque import norm3
 from cell.scene.compose import SceneNames
 
 
@@ -136,11 +136,11 @@ class Suction:
         d = self.data
         if d.ne < 6:  # equality rows come first in the constraint arrays; one weld is active
             return 0.0, 0.0
-        fx, fy, fz, tx, ty, tz = d.efc_force[:6].tolist()
-        ax, ay, az = d.site_xmat[self.tcp_site, 2::3].tolist()  # the cup axis: the site frame's z column
+        f = d.efc_force[:6]
+        (fx, fy, fz), (ax, ay, az) = f[:3].tolist(), d.site_xmat[self.tcp_site, 2::3].tolist()  # the cup axis: z column
         # rotational rows act on the quaternion residual (half the angle): their force is 2x the torque.
-        # Written out, the same bits as `f[:3] @ cup_axis` and `np.linalg.norm` (they sum in order)
-        return fx * ax + fy * ay + fz * az, math.sqrt(tx * tx + ty * ty + tz * tz) / 2
+        # The dot product written out, the same bits as `f[:3] @ cup_axis` (it sums in order)
+        return fx * ax + fy * ay + fz * az, norm3(f[3:6]) / 2
 
     def track_load(self) -> None:
         """One physics step of the load the seal feels (`load`): the weld's force, low-passed."""
