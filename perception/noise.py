@@ -121,9 +121,10 @@ def noise_profile(name: str, **overrides: float) -> NoiseConfig:
     return replace(PROFILES[name], **overrides)
 
 
-def _edge_band(depth: np.ndarray, jump: float, width: int) -> np.ndarray:
-    """Pixels within `width` px of a depth step larger than `jump` (or of a missing pixel)."""
-    d = np.where(valid_depth(depth), depth, 0.0).astype(np.float32)
+def _edge_band(depth: np.ndarray, valid: np.ndarray, jump: float, width: int) -> np.ndarray:
+    """Pixels within `width` px of a depth step larger than `jump` (or of a missing pixel);
+    `valid`: `valid_depth(depth)`."""
+    d = np.where(valid, depth, 0.0).astype(np.float32)
     k = np.ones((3, 3), np.uint8)
     step = (cv2.dilate(d, k) - cv2.erode(d, k)) > jump
     if width > 1:
@@ -166,7 +167,7 @@ def noisy_depth(depth: np.ndarray, f_px: float, cfg: NoiseConfig, rng: np.random
     if cfg.stereo_baseline_m > 0:
         lost |= _stereo_occlusion(depth, valid, f_px, cfg.stereo_baseline_m)
     if cfg.edge_missing_prob > 0:
-        lost |= _edge_band(depth, cfg.edge_jump_m, cfg.edge_width_px) & (rng.random(depth.shape) < cfg.edge_missing_prob)
+        lost |= _edge_band(depth, valid, cfg.edge_jump_m, cfg.edge_width_px) & (rng.random(depth.shape) < cfg.edge_missing_prob)
     if cfg.missing_rate > 0:
         lost |= rng.random(depth.shape) < cfg.missing_rate
     z = np.where(valid, depth, 0.0).astype(np.float64)
