@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING, Callable
 import mujoco
 import numpy as np
 
+from cell.robot.force_torque import norm3
 from cell.robot.motion import ArmIK, IKFailure, TcpPose, Trajectory, time_scale
 from cell.scene.bins import regions
 
@@ -101,6 +102,8 @@ class Execution:
 
     def _held_touches(self, box: int) -> bool:
         d = self.data
+        if not d.ncon:
+            return False
         geoms = d.contact.geom[: d.ncon]
         mine = (geoms == self.box_geoms[box]).any(axis=1) & ~(geoms == self.suction.cup_geom).any(axis=1)
         return bool(mine.any())
@@ -156,22 +159,26 @@ class Execution:
         m, d = self.model, self.data
         ctrl = traj.q + traj.qd * self.ff_gain
         jacp = np.zeros((3, m.nv))
+        # views of `d`'s buffers, found once: mj_step writes into them in place
+        d_ctrl, qfrc, qvel = d.ctrl, d.qfrc_applied, d.qvel
+        tcp, rot = d.site_xpos[self.tcp_site], d.site_xmat[self.tcp_site].reshape(3, 3)
+        compensate = self.config.robot.gravity_compensation
+        act, vadr = _as_slice(self.arm_act), _as_slice(self.arm_vadr)
         for k in range(traj.duration_steps):
-            d.ctrl[self.arm_act] = ctrl[k]
+            d_ctrl[act] = ctrl[k]
             self.q_ref = traj.q[k]
             held = self.suction.held
             if held is None:
                 self.payload = None  # the vacuum switch tells the controller the cup is empty
-            if self.payload is not None and self.config.robot.gravity_compensation:
-                pos, rot = d.site_xpos[self.tcp_site], d.site_xmat[self.tcp_site].reshape(3, 3)
-                mujoco.mj_jac(m, d, jacp, None, pos + rot @ self.payload.com, self.suction.tool_body)
-                d.qfrc_applied[self.arm_vadr] = -jacp[:, self.arm_vadr].T @ (self.payload.mass * m.opt.gravity)
+            if self.payload is not None and compensate:
+                mujoco.mj_jac(m, d, jacp, None, tcp + rot @ self.payload.com, self.suction.tool_body)
+                qfrc[vadr] = -jacp[:, self.arm_vadr].T @ (self.payload.mass * m.opt.gravity)
             else:
-                d.qfrc_applied[self.arm_vadr] = 0.0
-            tcp = d.site_xpos[self.tcp_site]
-            x, y, z = tcp[0], tcp[1], tcp[2]
+                qfrc[vadr] = 0.0
+            x, y, z = tcp.tolist()
             mujoco.mj_step(m, d)
-            self.tcp_path_m += math.sqrt((tcp[0] - x) ** 2 + (tcp[1] - y) ** 2 + (tcp[2] - z) ** 2)
+            x1, y1, z1 = tcp.tolist()
+            self.tcp_path_m += math.sqrt((x1 - x) ** 2 + (y1 - y) ** 2 + (z1 - z) ** 2)
             self.wrist.step()
             if held is not None:
                 self.suction.track_load()
@@ -179,7 +186,7 @@ class Execution:
                 observer()
             if watch is not None and monitor is not None:
                 v = self.box_vadr[watch]
-                monitor.speeds.append(float(np.linalg.norm(d.qvel[v : v + 3])))
+                monitor.speeds.append(norm3(qvel[v: v + 3]))
             if monitor is not None and held is not None:
                 if k % MONITOR_EVERY == 0 and self._held_touches(held):
                     for name, force in self.box_contacts(held):
@@ -195,7 +202,7 @@ class Execution:
             if stop is not None and stop():  # guarded move: stop where the arm is, do not push on
                 self.stopped_at = d.time
                 self.q_ref = d.qpos[self.arm_qadr].copy()
-                d.ctrl[self.arm_act] = self.q_ref
+                d_ctrl[act] = self.q_ref
                 return
 
     def _region_of(self, pos: np.ndarray) -> str:
@@ -214,3 +221,12 @@ class Execution:
             if abs(q[j] + 2 * np.pi * k) <= 2 * np.pi - UNWRAP_MARGIN:
                 out[j] = q[j] + 2 * np.pi * k
         return out
+
+
+
+def _as_slice(index: np.ndarray) -> slice | np.ndarray:
+    """`index` as a slice where it is a run of consecutive indices (the arm's joints and
+    actuators are): assigning through one costs a third of a fancy index, every physics step."""
+    if len(index) and np.array_equal(index, np.arange(index[0], index[0] + len(index))):
+        return slice(int(index[0]), int(index[0]) + len(index))
+    return index

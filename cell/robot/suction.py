@@ -22,6 +22,7 @@ import mujoco
 import numpy as np
 
 from cell.config import SuctionConfig
+from cell.robot.force_torque import norm3
 from cell.scene.compose import SceneNames
 
 
@@ -136,9 +137,10 @@ class Suction:
         if d.ne < 6:  # equality rows come first in the constraint arrays; one weld is active
             return 0.0, 0.0
         f = d.efc_force[:6]
-        cup_axis = d.site_xmat[self.tcp_site].reshape(3, 3)[:, 2]
-        # rotational rows act on the quaternion residual (half the angle): their force is 2x the torque
-        return float(f[:3] @ cup_axis), float(np.linalg.norm(f[3:6])) / 2
+        (fx, fy, fz), (ax, ay, az) = f[:3].tolist(), d.site_xmat[self.tcp_site, 2::3].tolist()  # the cup axis: z column
+        # rotational rows act on the quaternion residual (half the angle): their force is 2x the torque.
+        # The dot product written out, the same bits as `f[:3] @ cup_axis` (it sums in order)
+        return fx * ax + fy * ay + fz * az, norm3(f[3:6]) / 2
 
     def track_load(self) -> None:
         """One physics step of the load the seal feels (`load`): the weld's force, low-passed."""
