@@ -35,8 +35,9 @@ from policy.registry import DEFAULT_CHECKPOINTS
 
 FACES_STREAM = 0xFACE  # a pile's faces up draw from their own stream of the pile's seed
 CHECKPOINT_DIR = DEFAULT_CHECKPOINTS["gopt"].parent
-# what a checkpoint's stream must share with the cell for `--checkpoint auto` to take it
-MATCH_KEYS = ("bin_cells", "grid_cell", "catalog_sha256", "buffer_cm", "buffer_mode")
+# what a checkpoint's stream must share with the cell for `--checkpoint auto` to take it; its
+# buffer must be the cell's or wider (`matching_checkpoint`)
+MATCH_KEYS = ("bin_cells", "grid_cell", "catalog_sha256", "buffer_mode")
 
 
 @dataclass(frozen=True)
@@ -98,18 +99,24 @@ class ItemStream:
 
 
 def matching_checkpoint(stream: ItemStream, directory: Path | None = None) -> Path | None:
-    """The checkpoint in `directory` (default: policy/checkpoints/) trained for the stream's cell,
-    the one with the most env steps (then the first by name) where several are; None if none is."""
+    """The checkpoint in `directory` (default: policy/checkpoints/) trained for the stream's cell
+    and catalog at its buffer or the nearest wider one, the one with the most env steps (then the
+    first by name) where several are; None if none is. A wider buffer serves a narrower one: the
+    paper cell's 0.7 cm checkpoint packed 61.1 % of its 20 seeded episodes at 0 cm, one trained at
+    0 cm 59.3 % (with twice the false no-fits: its tighter packings leave the map's errors no room),
+    the shipped one 55.8 % (docs/gopt-training.md)."""
     from policy.checkpoint import policy_record  # torch: only when a checkpoint is chosen
 
-    want = {k: stream.describe()[k] for k in MATCH_KEYS}
+    described = stream.describe()
+    want = {k: described[k] for k in MATCH_KEYS}
     found = []
     for path in sorted((directory or CHECKPOINT_DIR).glob("*.safetensors")):
         record = policy_record(path)
         made = record.get("stream") or {}
-        if all(made.get(k) == v for k, v in want.items()):
-            found.append((-(record.get("env_steps") or 0), path.name, path))
-    return min(found)[2] if found else None
+        buffer = made.get("buffer_cm")
+        if all(made.get(k) == v for k, v in want.items()) and buffer is not None and buffer >= described["buffer_cm"]:
+            found.append((buffer, -(record.get("env_steps") or 0), path.name, path))
+    return min(found)[3] if found else None
 
 
 _said: set[str] = set()
@@ -128,7 +135,13 @@ def auto_checkpoint(stream: ItemStream | None) -> Path:
     once per process in one line on stderr."""
     path = None if stream is None else matching_checkpoint(stream)
     if path is not None:
-        line = f"checkpoint auto: {shown(path)}, fine-tuned for {stream.cell_label()}"
+        from policy.checkpoint import policy_record
+
+        made = policy_record(path)["stream"]
+        trained = describe_buffer(made["buffer_cm"], made["buffer_mode"])
+        wider = "" if made["buffer_cm"] == stream.buffer_cm else f" (the nearest wider buffer to {stream.buffer_cm:g} cm)"
+        line = (f"checkpoint auto: {shown(path)}, fine-tuned for cell {stream.cell_config.preset or 'default'}, "
+                f"catalog {stream.catalog.name}, {trained}{wider}")
     else:
         why = ("no cell to match (--cell or --catalog)" if stream is None else
                f"none in {shown(CHECKPOINT_DIR)} fine-tuned for {stream.cell_label()}")

@@ -163,18 +163,26 @@ def test_checkpoint_auto_takes_the_one_fine_tuned_for_the_cell(fine_tuned, capsy
     out, err = capsys.readouterr()
     assert "checkpoint auto: " in err and f"{fine_tuned.name}, fine-tuned for cell paper, catalog paper_grid, 0.7 cm" in err
     assert json.loads(out.strip().splitlines()[-1])["checkpoint_sha256"] == checkpoint_sha256("gopt", str(fine_tuned))
-    # another buffer, or no cell: the shipped checkpoint, said so
+    # a narrower buffer: the nearest wider one's, said so
     assert main(["eval", "--policy", "gopt", "--checkpoint", "auto", "--cell", "paper", "--buffer-cm", "0",
                  "--instances", "1", "--json"]) == 0
     out, err = capsys.readouterr()
-    assert "checkpoint auto: the shipped" in err and "0 cm per_side" in err
+    assert f"{fine_tuned.name}, fine-tuned for cell paper, catalog paper_grid, 0.7 cm per_side (the nearest wider buffer to 0 cm)" in err
+    assert json.loads(out.strip().splitlines()[-1])["checkpoint_sha256"] == checkpoint_sha256("gopt", str(fine_tuned))
+    # a wider buffer, another mode, or no cell: the shipped checkpoint, said so
+    assert main(["eval", "--policy", "gopt", "--checkpoint", "auto", "--cell", "paper", "--buffer-cm", "1.05",
+                 "--instances", "1", "--json"]) == 0
+    out, err = capsys.readouterr()
+    assert "checkpoint auto: the shipped" in err and "1.05 cm per_side" in err
     assert json.loads(out.strip().splitlines()[-1])["checkpoint_sha256"] == checkpoint_sha256("gopt")
     # episodes: each buffer of a sweep its own; a heuristic none
     cell = compose_cell_config("paper")
-    jobs = grid_jobs(cell, dataclasses.replace(cell.episode, checkpoint="auto"), [0.7, 0.0], ["none"], 1,
+    jobs = grid_jobs(cell, dataclasses.replace(cell.episode, checkpoint="auto"), [0.7, 0.0, 1.05], ["none"], 1,
                      ["gopt", "bestfit"])
     assert [(j.config.policy, j.config.buffer_cm, j.config.checkpoint) for j in jobs] == [
-        ("gopt", 0.7, str(fine_tuned)), ("gopt", 0.0, ""), ("bestfit", 0.7, ""), ("bestfit", 0.0, "")]
+        ("gopt", 0.7, str(fine_tuned)), ("gopt", 0.0, str(fine_tuned)), ("gopt", 1.05, ""),
+        ("bestfit", 0.7, ""), ("bestfit", 0.0, ""), ("bestfit", 1.05, "")]
+    assert resolve_checkpoint(cell, EpisodeConfig(buffer_cm=0.0, buffer_mode="gap")).checkpoint == ""
     assert resolve_checkpoint(cell, EpisodeConfig(checkpoint="x.safetensors")).checkpoint == "x.safetensors"
     # auto is the episodes' default; "shipped" asks for the shipped weights on a cell that has its own
     assert resolve_checkpoint(cell, EpisodeConfig()).checkpoint == str(fine_tuned)
