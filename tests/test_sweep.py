@@ -78,7 +78,7 @@ from cell.episode_config import EpisodeConfig
 from cell.sweep import grid_jobs, run_jobs
 from sweep_standin import StandInCell, standin_episode
 cell = StandInCell(sleep_s=0.25)
-jobs = grid_jobs(cell, EpisodeConfig(seed=20), [0.0, 0.7], ["none"], episodes=5)
+jobs = grid_jobs(cell, EpisodeConfig(policy="bestfit", seed=20), [0.0, 0.7], ["none"], episodes=5)
 run_jobs(jobs, cell, sys.argv[1], standin_episode, workers=int(sys.argv[2]), progress=False)
 """
 
@@ -100,7 +100,7 @@ def test_killed_sweep_rerun_has_no_duplicates_and_no_gaps(tmp_path, workers):
     killed_with = len(lines) - 1
     assert 3 <= killed_with < 10
     cell = StandInCell(sleep_s=0.25)
-    jobs = grid_jobs(cell, EpisodeConfig(seed=20), [0.0, 0.7], ["none"], episodes=5)
+    jobs = grid_jobs(cell, EpisodeConfig(policy="bestfit", seed=20), [0.0, 0.7], ["none"], episodes=5)
     run_jobs(jobs, cell, out, standin_episode, workers=workers, progress=False)
     keys = [r["key"] for r in read_jsonl(path)]
     assert len(keys) == len(set(keys)) == 10
