@@ -72,6 +72,8 @@ class Shelf:
         self.slots: list[Staged | None] = [None] * self.config.slots
         self.score = scorer(ep.policy, self.config.choose)
         self.moves: list[dict[str, Any]] = []
+        # slots whose box failed its pick back (stuck, out of reach): it stays there, its slot taken
+        self.left_on: set[int] = set()
 
     def staged(self) -> list[tuple[int, Staged]]:
         return [(i, s) for i, s in enumerate(self.slots) if s is not None]
@@ -89,6 +91,8 @@ class Shelf:
         perception's); None: nothing fits and the shelf is full, the box in hand's own end."""
         candidates = [] if hand is None or hand.plan is None else [Candidate(None, hand, self.rank(m, hand))]
         for slot, s in self.staged():
+            if slot in self.left_on:
+                continue
             choice = self.ep.choose_for(s.m, view)
             if choice.plan is not None:
                 candidates.append(Candidate(slot, choice, self.rank(s.m, choice)))
@@ -152,7 +156,9 @@ class Shelf:
 
     def pick_up(self, item: int, slot: int) -> tuple[int, BoxMeasurement] | str:
         """Pick the box on `slot` back (the cup onto where its top should be) and measure it at
-        the station: (box, measurement) or the episode's end."""
+        the station: (box, measurement), AGAIN where the pick failed with the box let go on its
+        slot (it is left there, not planned again: seeds 12 and 18 of the paper cell at 0.7 cm
+        with 3 slots had ended `unpickable` on a lift judged stuck), or the episode's end."""
         ep, staged, t0 = self.ep, self.slots[slot], float(self.ep.cell.data.time)
         assert staged is not None
         top = staged.target + [0.0, 0.0, staged.m.height]
@@ -166,8 +172,10 @@ class Shelf:
             ep.failures.append(Failure(item, "dropped", f"staging pick-up from slot {slot}: "
                                                         f"{outcome.detail or ep.cell.last_drop}"))
             return "failure"
-        if not outcome.ok:
-            return f"unpickable: the staged box on slot {slot}: {outcome.failure}: {outcome.detail}"
+        if not outcome.ok:  # the cup let go of it on its slot: it stays there and the tote goes on
+            self.left_on.add(slot)
+            self.moves[-1]["why"] = f"{outcome.failure}: {outcome.detail}"
+            return AGAIN
         if not m.ok:
             return f"unmeasurable: the staged box from slot {slot}: {m.reason}"
         ep.tell_measured(m)

@@ -85,3 +85,35 @@ def test_sweep_rows_set_the_shelf_against_no_shelf():
     assert rows[1]["cycle_s_cost_per_box"] == pytest.approx(2.0)  # 120 / 10 - 100 / 10
     assert rows[1]["staging_s_per_box"] == pytest.approx(0.7) and rows[0]["staging_s_per_box"] == 0.0
     assert "staging" not in sweep_rows([_record(0, 0, 0.40, 100.0, [])])[0]
+
+
+def test_a_staged_box_whose_pick_back_fails_is_left_on_its_slot_and_the_tote_goes_on():
+    """A pick back off the shelf judged stuck (the cup let go of the box on its slot) ended the
+    episode `unpickable` (paper cell, 3 slots, seeds 12 and 18): the box is left there, its slot
+    taken, never planned again, and the next box comes from the tote."""
+    from cell.episode import Episode
+    from cell.episode_config import EpisodeConfig
+    from cell.robot.picking import PickOutcome
+    from cell.staging import AGAIN, Staged
+    from perception.measure import BoxMeasurement
+
+    cfg = with_staging(CellConfig.from_preset("paper"), 2)
+    ep = Episode(dataclasses.replace(cfg, pile=dataclasses.replace(cfg.pile, min_boxes=4, fill_ratio=0.0)),
+                 EpisodeConfig(policy="bestfit", noise="none"))
+    shelf = ep.shelf
+    st = cfg.staging
+    shelf.slots[0] = Staged(3, BoxMeasurement(True, "", 0.10, 0.08, 0.06), np.array([*st.slot_xy(0), st.height]), 0.0)
+    tried = []
+
+    def stuck(box, point, yaw, *args, **kwargs):
+        tried.append(kwargs.get("region"))
+        return PickOutcome(False, None, "stuck", "box 3 loaded the cup with 3 N, 0.81 N m lifting it; put back")
+
+    ep.cell.pick = stuck
+    assert shelf.pick_up(0, 0) == AGAIN and tried == ["staging"]
+    assert shelf.left_on == {0} and shelf.slots[0] is not None and shelf.free() == 1
+    assert shelf.moves[-1]["move"] == "pick_up" and not shelf.moves[-1]["ok"] and "stuck" in shelf.moves[-1]["why"]
+    # nothing in hand and only the box left on the shelf: nothing to plan it with, the tote is empty
+    assert shelf.decide(1, None, None, None, ep.look_at_bin()) == "source_empty"
+    assert shelf.record()["left"] == [3]
+    ep.cameras.close()
