@@ -89,19 +89,20 @@ class ItemStream:
                 "bin_cells": list(self.bin_cells), "buffer_cm": self.buffer_cm, "buffer_mode": self.buffer_mode,
                 "pick_faces": self.pick_faces}
 
-    def cell_label(self) -> str:
-        """What `--checkpoint auto` matches, in words."""
+    def cell_label(self, buffer_cm: float | None = None) -> str:
+        """What `--checkpoint auto` matches, in words (at `buffer_cm` instead of the stream's)."""
+        buffer = self.buffer_cm if buffer_cm is None else buffer_cm
         return (f"cell {self.cell_config.preset or 'default'}, catalog {self.catalog.name}, "
-                f"{describe_buffer(self.buffer_cm, self.buffer_mode)}")
+                f"{describe_buffer(buffer, self.buffer_mode)}")
 
     def label(self) -> str:
         return f"{self.cell_label()}, {self.pick_faces} faces"
 
 
-def matching_checkpoint(stream: ItemStream, directory: Path | None = None) -> Path | None:
+def matching_checkpoint(stream: ItemStream, directory: Path | None = None) -> tuple[Path, float] | None:
     """The checkpoint in `directory` (default: policy/checkpoints/) trained for the stream's cell
-    and catalog at its buffer or the nearest wider one, the one with the most env steps (then the
-    first by name) where several are; None if none is. A wider buffer serves a narrower one: the
+    and catalog at its buffer or the nearest wider one, with the buffer (cm) it was trained at: the
+    one with the most env steps (then the first by name) where several are; None if none is. A wider buffer serves a narrower one: the
     paper cell's 0.7 cm checkpoint packed 61.1 % of its 20 seeded episodes at 0 cm, one trained at
     0 cm 59.3 % (with twice the false no-fits: its tighter packings leave the map's errors no room),
     the shipped one 55.8 % (docs/gopt-training.md)."""
@@ -116,7 +117,10 @@ def matching_checkpoint(stream: ItemStream, directory: Path | None = None) -> Pa
         buffer = made.get("buffer_cm")
         if all(made.get(k) == v for k, v in want.items()) and buffer is not None and buffer >= described["buffer_cm"]:
             found.append((buffer, -(record.get("env_steps") or 0), path.name, path))
-    return min(found)[3] if found else None
+    if not found:
+        return None
+    buffer, _, _, path = min(found)
+    return path, buffer
 
 
 _said: set[str] = set()
@@ -133,23 +137,20 @@ def shown(path: Path) -> Path:
 def auto_checkpoint(stream: ItemStream | None) -> Path:
     """The checkpoint `--checkpoint auto` takes for `stream` (None: no cell, the shipped one), said
     once per process in one line on stderr."""
-    path = None if stream is None else matching_checkpoint(stream)
-    if path is not None:
-        from policy.checkpoint import policy_record
-
-        made = policy_record(path)["stream"]
-        trained = describe_buffer(made["buffer_cm"], made["buffer_mode"])
-        wider = "" if made["buffer_cm"] == stream.buffer_cm else f" (the nearest wider buffer to {stream.buffer_cm:g} cm)"
-        line = (f"checkpoint auto: {shown(path)}, fine-tuned for cell {stream.cell_config.preset or 'default'}, "
-                f"catalog {stream.catalog.name}, {trained}{wider}")
+    found = None if stream is None else matching_checkpoint(stream)
+    if found is not None:
+        path, trained = found
+        wider = "" if trained == stream.buffer_cm else f" (the nearest wider buffer to {stream.buffer_cm:g} cm)"
+        line = f"checkpoint auto: {shown(path)}, fine-tuned for {stream.cell_label(trained)}{wider}"
     else:
+        path = DEFAULT_CHECKPOINTS["gopt"]
         why = ("no cell to match (--cell or --catalog)" if stream is None else
                f"none in {shown(CHECKPOINT_DIR)} fine-tuned for {stream.cell_label()}")
-        line = f"checkpoint auto: the shipped {shown(DEFAULT_CHECKPOINTS['gopt'])} ({why})"
+        line = f"checkpoint auto: the shipped {shown(path)} ({why})"
     if line not in _said:
         _said.add(line)
         print(line, file=sys.stderr)
-    return path or DEFAULT_CHECKPOINTS["gopt"]
+    return path
 
 
 def resolve_checkpoint(cell_config: CellConfig, cfg: EpisodeConfig) -> EpisodeConfig:
