@@ -223,7 +223,6 @@ class Execution:
         return out
 
 
-
 def _as_slice(index: np.ndarray) -> slice | np.ndarray:
     """`index` as a slice where it is a run of consecutive indices (the arm's joints and
     actuators are): assigning through one costs a third of a fancy index, every physics step."""
