@@ -257,7 +257,10 @@ def build_map(frames: DepthFrame | Sequence[DepthFrame], grid: BinGrid, memory: 
     unexplained = seen & (bound > loose + tol)
     far = cv2.distanceTransform((~unexplained).astype(np.uint8), cv2.DIST_L2, 5) * grid.cell > cfg.memory_reach_m
     explained = ~seen & far & complete
-    filled = np.minimum(bound, np.maximum(mem, np.where(np.isfinite(fused.points), fused.points, 0.0)))
+    # points no higher over the memory's surface than the views' noise are that surface: beside a
+    # box's foot a hidden floor cell's few points read 2-4 mm, a whole cell up after rounding
+    points = np.where(np.isfinite(fused.points), fused.points, 0.0)
+    filled = np.minimum(bound, np.where(points <= mem + fused.tolerance, mem, points))
     heights = np.where(explained, filled, bound)
     hm = HeightmapResult(
         ok=True, reason="; ".join(problems), heightmap=heights_to_cells(heights, grid.cell, H, margin / grid.cell),

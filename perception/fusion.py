@@ -60,6 +60,7 @@ class FusedHeights:
     observed: np.ndarray  # (L, W) some view has points in the cell
     seen: np.ndarray  # (L, W) some view sees the cell (the complement is occluded)
     points: np.ndarray  # (L, W) the views' points in the cell read as on a seen one (midway where they agree); -inf: none
+    tolerance: float  # readings this close are one surface seen through the views' noise
 
 
 AGREE_NOISE = 2.0  # views agree on a cell within this many of the noisiest view's rim depth noise
@@ -110,4 +111,4 @@ def fuse_views(views: Sequence[ViewEvidence], margin: float, fill_iterations: in
     observed = np.isfinite(highest_point)
     near = fill_unseen(np.where(np.isnan(heights), -np.inf, heights), observed, fill_iterations)
     heights = np.where(observed, heights, np.fmax(heights, near))
-    return FusedHeights(heights, observed, seen, point_height)
+    return FusedHeights(heights, observed, seen, point_height, tolerance)
