@@ -63,6 +63,7 @@ class FusedHeights:
     tolerance: float  # readings this close are one surface seen through the views' noise
 
 
+UNKNOWN_BELOW = -1e30  # m: a filled height this low is none
 AGREE_NOISE = 2.0  # views agree on a cell within this many of the noisiest view's rim depth noise
 
 
@@ -73,7 +74,8 @@ def fill_unseen(heights: np.ndarray, known: np.ndarray, iterations: int) -> np.n
     kernel = np.ones((3, 3), np.uint8)
     for _ in range(iterations):
         h = np.where(np.isfinite(h), h, cv2.dilate(h, kernel))
-    return np.where(np.isfinite(h), h, np.nan).astype(np.float64)
+    # the dilation turns -inf into float32's lowest at the image border: unknown all the same
+    return np.where(h > UNKNOWN_BELOW, h, np.nan).astype(np.float64)
 
 
 def _read(highest: np.ndarray, lowest: np.ndarray, tolerance: float) -> np.ndarray:

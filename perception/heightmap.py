@@ -292,6 +292,18 @@ NOISE_ROW_STEP = 16  # rows between those the frame's depth noise is read on (su
 RIM_TOP_BAND_M = 0.004
 
 
+def _in_band(grid: BinGrid, band: float) -> np.ndarray:
+    """(L, W) bool: cells whose square reaches into the `band` (m) along the walls."""
+    L, W, _ = grid.shape
+    c = grid.cell
+
+    def along(n: int) -> np.ndarray:
+        lo = np.arange(n) * c
+        return (lo < band) | (lo + c > n * c - band)
+
+    return along(L)[:, None] | along(W)[None, :]
+
+
 def _wall_margin(xyz: np.ndarray, steep: np.ndarray, grid: BinGrid, cfg: HeightmapConfig) -> float:
     """Width of the band along the walls whose points are dropped: `wall_margin_m`, or
     more where this view's rim-height points reach further inside (1 mm beyond them)."""
@@ -324,12 +336,16 @@ def _view(frame: DepthFrame, grid: BinGrid, cfg: HeightmapConfig) -> ViewEvidenc
         xyz = xyz - shift.astype(np.float32)[:, None, None]
         cam = cam - shift
     z_max = grid.inner_size[2] + cfg.max_above_rim_m
+    band = _wall_margin(xyz, steep, grid, cfg)
     measured, shadow = _bin_and_shadow(
-        xyz, steep, cam, grid.cell, L, W, _wall_margin(xyz, steep, grid, cfg), z_max, cfg.edge_step_m, cfg.missing_edge_px,
-        cfg.edge_sliver_m
+        xyz, steep, cam, grid.cell, L, W, band, z_max, cfg.edge_step_m, cfg.missing_edge_px, cfg.edge_sliver_m
     )
     walls = _wall_shadow(cam, grid)
     shadow = np.maximum(shadow, np.where(walls > 0.0, walls, -np.inf))
+    # a cell reaching into the dropped wall band with no point of its own bounds nothing: the
+    # band's points and the rays they would start are gone (a box top there stood over the
+    # walls' and the rays' shadow, 37 mm against 103 in the paper's corner); its neighbours fill it
+    shadow = np.where(_in_band(grid, band) & ~np.isfinite(measured), -np.inf, shadow)
     return ViewEvidence(measured, shadow, float(np.isfinite(measured).mean()), noise, passes > 1)
 
 

@@ -94,6 +94,16 @@ def test_fusion_rule_cell_by_cell():
     assert h[0, 0] == pytest.approx(0.07)
 
 
+def test_a_cell_no_view_knows_stays_unknown_where_filling_reaches_the_map_border():
+    """A view with nothing in a corner (no points, no rays) and points only far from it: the
+    corner cell is unknown (NaN), never float32's lowest read as a height of 0 cells."""
+    inf = np.inf
+    measured = np.full((6, 6), -inf)
+    measured[5, 5] = 0.05
+    f = fuse_views([ViewEvidence(measured, np.full((6, 6), -inf), 1 / 36, 0.0)], margin=0.002, fill_iterations=2)
+    assert np.isnan(f.heights[0, 0]) and f.heights[4, 4] == pytest.approx(0.05)
+
+
 def test_one_frame_or_a_list_of_one_is_the_same_heightmap(scenes):
     sc = scenes[0]
     a, b = build_heightmap(sc.frames[0], sc.grid, CFG), build_heightmap(sc.frames[:1], sc.grid, CFG)

@@ -8,6 +8,7 @@ the strict one.
 """
 
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import mujoco
@@ -138,3 +139,33 @@ def test_a_surface_reaching_less_than_the_sliver_into_a_cell_leaves_it_free():
     assert np.all(sliver.heightmap[20, rows_a] == 0)
     assert np.all(sliver.heightmap[40, rows_b] == top) and np.all(strict.heightmap[40, rows_b] == top)
     assert np.all(sliver.heightmap[19, rows_a] == top) and np.all(sliver.heightmap[21, rows_a] == 0)
+
+
+
+def test_a_box_top_in_the_wall_band_hidden_behind_a_stack_is_not_bounded_by_the_walls_shadow():
+    """The paper cell's corner (seeds 4, 5 and 11 at 0 cm, docs/bin-map.md): a 103 mm box 4 mm
+    from one wall and 2 mm from the other, an 82 mm box stacked on it short of the far wall,
+    seen by the paper's three packing views. The band along the walls drops the top's points
+    there and the rays they would start, so the corner cells, hidden behind the stack, were
+    bounded by the walls' shadow alone: 6 cells against 15. They are now filled from what
+    is known around them."""
+    from benchmarks.heightmap_fusion import FUSED_VIEWS, packing_cameras_xml
+    from cell.config import CellConfig
+
+    config, grid = CellConfig.from_preset("paper"), ps.default_grid(0.0)
+    low, high = np.array([0.041, 0.041, 0.0515]), np.array([0.041, 0.041, 0.041])
+    boxes = [ps.SceneBox(np.array([0.0454, 0.3212, low[2]]), 0.0, low),
+             ps.SceneBox(np.array([0.0427, 0.301, 2 * low[2] + high[2]]), 0.0, high)]
+    xml = ps.bin_scene(grid, boxes).xml.replace(
+        "</worldbody>", packing_cameras_xml(grid, config, FUSED_VIEWS) + "\n  </worldbody>")
+    model = mujoco.MjModel.from_xml_string(xml)
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    renderer = CameraRenderer(model)
+    cams = config.cameras.named()
+    frames = [renderer.render(data, n, cams[n].width, cams[n].height) for n in FUSED_VIEWS]
+    renderer.close()
+    shrunk = truth_cells(ps.boxes_from_sim(model, data, grid.pose), grid, -TAU)
+    assert shrunk[:5, 51].min() == 15
+    for band in (0.009, 0.012):  # the views' bands reach 9-12 mm in the cell
+        assert np.all(build_heightmap(frames, grid, replace(CFG, wall_margin_m=band)).heightmap >= shrunk)
