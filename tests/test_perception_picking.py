@@ -161,3 +161,34 @@ def test_the_faces_the_cell_remembers_come_in_tier_order_after_every_face_seen()
         order.append((box, res.target.tier))
         left[box] = Tier.FAILED  # tried, and failed
     assert order == [(0, Tier.CLEAR), (1, Tier.TUBE_BLOCKED), (2, Tier.LATER), (3, Tier.FAILED)]
+
+
+def test_the_reach_is_asked_of_a_few_points_a_face_spread_over_it():
+    """An arm that reaches none of a 20 x 16 cm face's thousands of suction points is asked of at
+    most `reach_checks` of them, none within `reach_spacing_m` of another (each costs four IK
+    solves run to their limit); one that reaches only a side of the face 3 cm from its centre
+    still gets a point there, and the search stops at the first point reached."""
+    grid = source_grid()
+    box = ps.SceneBox(np.array([0.22, 0.17, 0.05]), 0.0, np.array([0.10, 0.08, 0.05]))
+    frame, _ = render(grid, [box])
+    asked = []
+
+    def nowhere(p):
+        asked.append(grid.pose.inverse().apply(p)[:2])
+        return False
+
+    res = choose_pick(frame, grid, CFG, reachable=nowhere)
+    assert not res.ok and "reach" in res.reason
+    assert 1 < len(asked) <= CFG.reach_checks
+    gaps = [np.hypot(*(a - b)) for k, a in enumerate(asked) for b in asked[:k]]
+    assert min(gaps) >= CFG.reach_spacing_m
+    asked.clear()
+
+    def one_side(p):
+        asked.append(p)
+        return grid.pose.inverse().apply(p)[0] > box.center[0] + 0.03
+
+    res = choose_pick(frame, grid, CFG, reachable=one_side)
+    assert res.ok and grid.pose.inverse().apply(res.target.position)[0] > box.center[0] + 0.03
+    assert len(asked) <= CFG.reach_checks
+    np.testing.assert_allclose(res.target.position, asked[-1])  # the first point reached
