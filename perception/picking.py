@@ -78,14 +78,15 @@ class PickConfig:
     touch_min_points: int = within(20, "[1, 100000]")  # ... this many points, beyond the odd noise spike
     plane_band_m: float = within(0.003, "(0, 0.1]")  # face points lie within this of the face plane, or 3 sigmas of the filtered depth noise
     raster_m: float = within(0.002, "[0.0005, 0.05]")  # cell of the raster on which the cup's disk is fitted into a face
-    # the arm's reach is asked of a face's points nearest its centre first, but of none within
-    # `reach_spacing_m` of one it did not reach (reach varies little over a few cm, and a point
-    # out of reach costs up to four IK solves, the failing one run to its iteration limit), and
-    # of at most `reach_checks` points a face: over a heap the arm could not lift out of, it was
-    # asked of every 2 mm raster point of every face, 44 min for one pick (the e-commerce
-    # catalog, seed 5, docs/big-boxes.md)
+    # the arm's reach is asked of a face's points nearest its centre first; after `reach_near`
+    # misses (a point at the edge of reach misses by a hair, its neighbour may not) of none within
+    # `reach_spacing_m` of a miss (reach varies little over a few cm, and a miss costs up to four
+    # IK solves, the failing one run to its iteration limit), and of at most `reach_checks`
+    # points a face: over a heap the arm could not lift out of, it was asked of every 2 mm raster
+    # point of every face, 44 min for one pick (the e-commerce catalog, seed 5, docs/big-boxes.md)
+    reach_near: int = within(4, "[0, 100000]")
     reach_spacing_m: float = within(0.02, "[0, 0.5]")
-    reach_checks: int = within(12, "[1, 100000]")
+    reach_checks: int = within(16, "[1, 100000]")
     register_on_rim: bool = True  # refer each frame to the source bin's rim: heights (perception.rim) and sideways
     rim_wall_m: float = within(0.008, "[0.002, 0.05]")  # the source bin's wall thickness, the rim band's width (perception.rim_shift; the cell sets it from its bin)
     # which of the clear faces to pick: "highest" (the highest face), or "pack": among the
@@ -434,7 +435,7 @@ def _suction_point(face: TopFace, grid: BinGrid, seen: PointsByX, cfg: PickConfi
         tier = None if remembered is None else remembered(world)
         if found is not None and tier is not None and tier >= found_tier:
             continue  # a nearer point of this tier or an earlier one is already found
-        if reachable is not None and any(np.hypot(*(p - q)) < cfg.reach_spacing_m for q in missed):
+        if len(missed) >= cfg.reach_near and any(np.hypot(*(p - q)) < cfg.reach_spacing_m for q in missed):
             continue
         if reachable is None or reachable(world):
             found, found_tier = point, tier

@@ -165,9 +165,10 @@ def test_the_faces_the_cell_remembers_come_in_tier_order_after_every_face_seen()
 
 def test_the_reach_is_asked_of_a_few_points_a_face_spread_over_it():
     """An arm that reaches none of a 20 x 16 cm face's thousands of suction points is asked of at
-    most `reach_checks` of them, none within `reach_spacing_m` of another (each costs four IK
-    solves run to their limit); one that reaches only a side of the face 3 cm from its centre
-    still gets a point there, and the search stops at the first point reached."""
+    most `reach_checks` of them: the `reach_near` nearest the centre, then none within
+    `reach_spacing_m` of a miss (a miss costs up to four IK solves); one that reaches only a side
+    of the face 3 cm from its centre still gets a point there, and the search stops at the first
+    point reached."""
     grid = source_grid()
     box = ps.SceneBox(np.array([0.22, 0.17, 0.05]), 0.0, np.array([0.10, 0.08, 0.05]))
     frame, _ = render(grid, [box])
@@ -180,8 +181,9 @@ def test_the_reach_is_asked_of_a_few_points_a_face_spread_over_it():
     res = choose_pick(frame, grid, CFG, reachable=nowhere)
     assert not res.ok and "reach" in res.reason
     assert 1 < len(asked) <= CFG.reach_checks
-    gaps = [np.hypot(*(a - b)) for k, a in enumerate(asked) for b in asked[:k]]
-    assert min(gaps) >= CFG.reach_spacing_m
+    near, spread = asked[:CFG.reach_near], asked[CFG.reach_near:]
+    assert max(np.hypot(*(a - near[0])) for a in near) < 0.01 and spread
+    assert min(np.hypot(*(a - b)) for k, a in enumerate(spread) for b in near + spread[:k]) >= CFG.reach_spacing_m - 1e-6
     asked.clear()
 
     def one_side(p):
