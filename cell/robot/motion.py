@@ -94,32 +94,34 @@ class ArmIK:
         mujoco.mj_kinematics(self.model, self._data)
         return self._data.site_xpos[self.site_id].copy(), self._data.site_xmat[self.site_id].reshape(3, 3).copy()
 
-    def _errors(self, q: np.ndarray, target: TcpPose) -> tuple[float, float]:
+    def _errors(self, q: np.ndarray, target: TcpPose, target_quat: np.ndarray) -> tuple[float, float]:
         pos, rot = self.fk(q)
         err_rot = np.zeros(3)
-        quat, quat_t = np.zeros(4), np.zeros(4)
+        quat = np.zeros(4)
         mujoco.mju_mat2Quat(quat, rot.ravel())
-        mujoco.mju_mat2Quat(quat_t, target.rotation().ravel())
-        mujoco.mju_subQuat(err_rot, quat_t, quat)
+        mujoco.mju_subQuat(err_rot, target_quat, quat)
         return float(np.linalg.norm(pos - target.pos)), float(np.linalg.norm(err_rot))
 
     def solve(self, target: TcpPose, seed: np.ndarray, posture: np.ndarray) -> np.ndarray | IKFailure:
         cfg = self.config
         self.configuration.update(np.array(seed, dtype=float))
         self.posture.set_target(posture)
-        self.frame.set_target(mink.SE3.from_rotation_and_translation(mink.SO3.from_matrix(target.rotation()), target.pos))
+        rotation = target.rotation()  # once a solve: every iteration compares with it
+        target_quat = np.zeros(4)
+        mujoco.mju_mat2Quat(target_quat, rotation.ravel())
+        self.frame.set_target(mink.SE3.from_rotation_and_translation(mink.SO3.from_matrix(rotation), target.pos))
         tasks = [self.frame, self.posture]
         for _ in range(cfg.ik_max_iterations):
             try:
                 vel = mink.solve_ik(self.configuration, tasks, IK_DT, solver="daqp", damping=1e-3, limits=self.limits)
             except mink.NoSolutionFound:  # the limits admit no step (the tool already against a wall's margin)
-                err_p, err_r = self._errors(self.configuration.q, target)
+                err_p, err_r = self._errors(self.configuration.q, target, target_quat)
                 return IKFailure(target, "no feasible step", err_p, err_r)
             self.configuration.integrate_inplace(vel, IK_DT)
-            err_p, err_r = self._errors(self.configuration.q, target)
+            err_p, err_r = self._errors(self.configuration.q, target, target_quat)
             if err_p < cfg.ik_position_tolerance and err_r < cfg.ik_orientation_tolerance:
                 return self.configuration.q.copy()
-        err_p, err_r = self._errors(self.configuration.q, target)
+        err_p, err_r = self._errors(self.configuration.q, target, target_quat)
         return IKFailure(target, "unreachable", err_p, err_r)
 
     def region_seed(self, home: np.ndarray, base_xy: np.ndarray, xy: np.ndarray, z: float) -> np.ndarray | IKFailure:
