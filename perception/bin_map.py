@@ -39,7 +39,7 @@ import cv2
 import numpy as np
 
 from perception.camera import DepthFrame
-from perception.fusion import fuse_views
+from perception.fusion import ViewEvidence, fuse_views
 from perception.heightmap import BinGrid, HeightmapConfig, HeightmapResult, _invalid, heights_to_cells, usable_views
 
 
@@ -59,6 +59,7 @@ class RememberedBox:
     base: float
     seen: bool = False  # its top has been seen since it settled (the top is then the seen one)
     lost: bool = False  # the frames showed it is not where remembered, and no seen top of its size (yet)
+    moved: bool = False  # its footprint is a seen top's rectangle (to a cell), not where the robot released it
 
     @property
     def top(self) -> float:
@@ -223,7 +224,7 @@ def check_memory(memory: Sequence[RememberedBox], heights: np.ndarray, seen: np.
             t = tops[0]
             yaw = t.yaw if b.size[0] >= b.size[1] else t.yaw + math.pi / 2
             moved = replace(b, centre=(float(t.centre[0]), float(t.centre[1])), yaw=yaw, base=t.height - b.size[2],
-                            seen=True, lost=False)
+                            seen=True, lost=False, moved=True)
             memory[k] = moved
             corrections.append(MemoryCorrection(b.box, 1000.0 * float(np.hypot(*(t.centre - b.centre))),
                                                 1000.0 * (moved.top - b.top), "found" if b.lost else "moved"))
@@ -231,6 +232,29 @@ def check_memory(memory: Sequence[RememberedBox], heights: np.ndarray, seen: np.
             memory[k] = replace(b, lost=True)
             corrections.append(MemoryCorrection(b.box, math.nan, math.nan, "lost"))
     return memory, corrections
+
+
+def remembered_edges(frames: DepthFrame | Sequence[DepthFrame], views: list[ViewEvidence], grid: BinGrid,
+                     memory: Sequence[RememberedBox], cfg: HeightmapConfig) -> list[ViewEvidence] | None:
+    """`views` with each cell that only points within `memory_sliver_m` of its sides raise to a
+    remembered box's top, a box where the robot released it (not `moved`: a seen rectangle is
+    known to a cell) whose footprint (grown by `memory_margin_m`) does not cover the cell but
+    ends within the sliver of it, read without those points: the box's edge seen a view's
+    sideways offset too far. None where the frames give other views."""
+    loose, _ = usable_views(frames, grid, replace(cfg, edge_sliver_m=cfg.memory_sliver_m))
+    if len(loose) != len(views):
+        return None
+    grow, lift, tol = cfg.memory_margin_m, cfg.memory_top_margin_m, cfg.memory_tolerance_m
+    covering, _ = memory_surface(memory, grid, grow, lift)
+    beside, _ = memory_surface([b for b in memory if not b.moved], grid, grow + cfg.memory_sliver_m, lift)
+    out = []
+    for strict, edge_free in zip(views, loose):
+        with np.errstate(invalid="ignore"):
+            raised = np.isfinite(strict.measured) & (strict.measured > edge_free.measured)
+            edge = raised & (np.abs(strict.measured - beside) <= tol) & (covering < strict.measured - tol)
+        out.append(replace(strict, measured=np.where(edge, edge_free.measured, strict.measured),
+                           shadow=np.where(edge, edge_free.shadow, strict.shadow)))
+    return out
 
 
 def build_map(frames: DepthFrame | Sequence[DepthFrame], grid: BinGrid, memory: Sequence[RememberedBox],
@@ -248,6 +272,13 @@ def build_map(frames: DepthFrame | Sequence[DepthFrame], grid: BinGrid, memory: 
     seen = fused.seen
     bound = np.where(np.isnan(fused.heights), grid.inner_size[2], fused.heights)  # today's map
     checked, corrections = check_memory(memory, bound, seen, grid, cfg)
+    if cfg.memory_sliver_m > cfg.edge_sliver_m and any(not b.lost for b in checked):
+        edges = remembered_edges(frames, views, grid, checked, cfg)
+        if edges is not None:
+            views = edges
+            fused = fuse_views(views, margin, cfg.fill_iterations)
+            seen = fused.seen
+            bound = np.where(np.isnan(fused.heights), grid.inner_size[2], fused.heights)
     complete = not any(b.lost for b in checked)
     mem, _ = memory_surface(checked, grid, cfg.memory_margin_m, cfg.memory_top_margin_m)
     tol = cfg.memory_tolerance_m

@@ -127,6 +127,12 @@ class HeightmapConfig:
     memory_tolerance_m: float = within(0.008, "[0.001, 0.05]")  # a seen height this close to memory agrees with it
     memory_reach_m: float = within(0.16, "[0, 1]")  # hidden cells this near an unexplained seen top keep the bound (the cell: its largest box edge)
     memory_min_cells: int = within(3, "[1, 1000]")  # seen cells of a remembered top that check it
+    # where the cell's own sliver is narrower (0 at 0 cm): a view's reading of a cell that only
+    # its points this close to the cell's sides raise, and that is the top of a remembered box
+    # whose footprint ends within this of the cell without covering it, is that box's edge seen
+    # a view's sideways offset too far (at 0 cm, the false no-fits: holes exactly a box wide
+    # whose side row read the neighbour's top, docs/bin-map.md); the cell reads without them
+    memory_sliver_m: float = within(0.0015, "[0, 0.002]")
 
     def __post_init__(self) -> None:
         check_fields(self, "perception.heightmap")
