@@ -73,6 +73,27 @@ def test_memory_under_nominal_noise_stays_above_the_truth(scenes):
         assert over_mm(hm.heightmap, strict, hm.occluded) < 0.6 * over_mm(old.heightmap, strict, hm.occluded)
 
 
+def test_a_remembered_edge_seen_in_the_next_cell_leaves_it_free_at_0_cm(scenes):
+    """`memory_sliver_m` under nominal noise (each camera its own sideways calibration error) with
+    the cell's own sliver 0 (0 cm): the cells it changes are a remembered box's edge seen in
+    the next cell, so each reads lower than without it, never below the truth (a box edge
+    within the noise's `TAU_M` of a cell may read either way), and the over-read falls."""
+    changed = 0
+    for sc in scenes:
+        for draw in range(2):
+            frames = hf.noisy(sc.frames, "nominal", (sc.seed, draw))
+            off = build_map(frames, sc.grid, remembered(sc), replace(CFG, memory_sliver_m=0.0)).heightmap
+            on = build_map(frames, sc.grid, remembered(sc), CFG).heightmap
+            shrunk = hf.truth_cells(sc, -hf.TAU_M["nominal"], on.round_margin_m)
+            strict = hf.truth_cells(sc, 0.0, on.round_margin_m)
+            moved = on.heightmap != off.heightmap
+            assert np.all(on.heightmap[moved] < off.heightmap[moved]) and np.all(on.heightmap[moved] >= shrunk[moved])
+            over = [np.clip(m.heightmap - strict, 0, None).sum() for m in (on, off)]
+            assert over[0] < over[1] if moved.any() else over[0] == over[1]
+            changed += int(moved.sum())
+    assert changed >= 5
+
+
 def test_a_box_that_settled_lower_than_planned_is_corrected(scenes):
     sc = scenes[0]
     high = [replace(b, base=b.base + 0.02) for b in remembered(sc)]  # planned on an over-read map
