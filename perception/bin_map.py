@@ -39,7 +39,7 @@ import cv2
 import numpy as np
 
 from perception.camera import DepthFrame
-from perception.fusion import ViewEvidence, fuse_views
+from perception.fusion import FusedHeights, ViewEvidence, fuse_views
 from perception.heightmap import BinGrid, HeightmapConfig, HeightmapResult, _invalid, heights_to_cells, usable_views
 
 
@@ -234,21 +234,22 @@ def check_memory(memory: Sequence[RememberedBox], heights: np.ndarray, seen: np.
     return memory, corrections
 
 
-def remembered_edges(frames: DepthFrame | Sequence[DepthFrame], views: list[ViewEvidence], grid: BinGrid,
-                     memory: Sequence[RememberedBox], cfg: HeightmapConfig) -> list[ViewEvidence] | None:
+def remembered_edges(views: list[ViewEvidence], grid: BinGrid, memory: Sequence[RememberedBox],
+                     cfg: HeightmapConfig) -> list[ViewEvidence] | None:
     """`views` with each cell that only points within `memory_sliver_m` of its sides raise to a
     remembered box's top, a box where the robot released it (not `moved`: a seen rectangle is
     known to a cell) whose footprint (grown by `memory_margin_m`) does not cover the cell but
-    ends within the sliver of it, read without those points: the box's edge seen a view's
-    sideways offset too far. None where the frames give other views."""
-    loose, _ = usable_views(frames, grid, replace(cfg, edge_sliver_m=cfg.memory_sliver_m))
-    if len(loose) != len(views):
+    ends within the sliver of it, read without those points (`ViewEvidence.edge_free`): the
+    box's edge seen a view's sideways offset too far. None where a view's reading without them
+    is missing or sees less than `min_coverage` of the bin."""
+    if any(v.edge_free is None or v.edge_free.coverage < cfg.min_coverage for v in views):
         return None
     grow, lift, tol = cfg.memory_margin_m, cfg.memory_top_margin_m, cfg.memory_tolerance_m
     covering, _ = memory_surface(memory, grid, grow, lift)
     beside, _ = memory_surface([b for b in memory if not b.moved], grid, grow + cfg.memory_sliver_m, lift)
     out = []
-    for strict, edge_free in zip(views, loose):
+    for strict in views:
+        edge_free = strict.edge_free
         with np.errstate(invalid="ignore"):
             raised = np.isfinite(strict.measured) & (strict.measured > edge_free.measured)
             edge = raised & (np.abs(strict.measured - beside) <= tol) & (covering < strict.measured - tol)
@@ -262,23 +263,24 @@ def build_map(frames: DepthFrame | Sequence[DepthFrame], grid: BinGrid, memory: 
     """`build_heightmap` of the frames, its hidden cells filled from the checked memory where
     it explains them (module docstring); never raises on bad frames."""
     L, W, H = grid.shape
-    views, problems = usable_views(frames, grid, cfg)
+    sliver = cfg.memory_sliver_m > cfg.edge_sliver_m  # the cell's own sliver narrower: `remembered_edges`
+    views, problems = usable_views(frames, grid, cfg, edge_free=sliver and bool(memory))
     none = np.zeros((L, W), bool)
     if not views:
         return MapResult(_invalid(grid, "; ".join(problems) or "no frames"), list(memory), [], none, 0, True)
     least = cfg.ceil_tolerance * grid.cell
     margin = float(np.clip(cfg.noise_sigmas * max(v.noise_m for v in views), least, max(cfg.max_round_margin_m, least)))
-    fused = fuse_views(views, margin, cfg.fill_iterations)
+
+    def fused_bound(views: list[ViewEvidence]) -> tuple[FusedHeights, np.ndarray]:
+        fused = fuse_views(views, margin, cfg.fill_iterations)
+        return fused, np.where(np.isnan(fused.heights), grid.inner_size[2], fused.heights)  # today's map
+
+    fused, bound = fused_bound(views)
+    checked, corrections = check_memory(memory, bound, fused.seen, grid, cfg)
+    edges = remembered_edges(views, grid, checked, cfg) if sliver and any(not b.lost for b in checked) else None
+    if edges is not None:
+        fused, bound = fused_bound(edges)
     seen = fused.seen
-    bound = np.where(np.isnan(fused.heights), grid.inner_size[2], fused.heights)  # today's map
-    checked, corrections = check_memory(memory, bound, seen, grid, cfg)
-    if cfg.memory_sliver_m > cfg.edge_sliver_m and any(not b.lost for b in checked):
-        edges = remembered_edges(frames, views, grid, checked, cfg)
-        if edges is not None:
-            views = edges
-            fused = fuse_views(views, margin, cfg.fill_iterations)
-            seen = fused.seen
-            bound = np.where(np.isnan(fused.heights), grid.inner_size[2], fused.heights)
     complete = not any(b.lost for b in checked)
     mem, _ = memory_surface(checked, grid, cfg.memory_margin_m, cfg.memory_top_margin_m)
     tol = cfg.memory_tolerance_m

@@ -43,6 +43,9 @@ class ViewEvidence:
     coverage: float  # fraction of cells with points
     noise_m: float  # depth noise (std) on the rim; 0 when the rim was not fitted
     noisy: bool = False  # floor noise past `HeightmapConfig.multi_median_sigma_m`: cells may read a cell high
+    # the same view without its points within `memory_sliver_m` of a cell's sides, where asked
+    # (`perception.bin_map.remembered_edges`)
+    edge_free: ViewEvidence | None = None
 
     @property
     def bound(self) -> np.ndarray:

@@ -42,7 +42,7 @@ cell inside the bin.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Sequence
 
 import cv2
@@ -324,7 +324,9 @@ def _wall_margin(xyz: np.ndarray, steep: np.ndarray, grid: BinGrid, cfg: Heightm
     return float(np.clip(inside.max() + 0.001, cfg.wall_margin_m, cfg.max_wall_margin_m))
 
 
-def _view(frame: DepthFrame, grid: BinGrid, cfg: HeightmapConfig) -> ViewEvidence:
+def _view(frame: DepthFrame, grid: BinGrid, cfg: HeightmapConfig, edge_free: bool = False) -> ViewEvidence:
+    """One frame's evidence; with `edge_free`, also read without its points within
+    `memory_sliver_m` of a cell's sides, from the same points (`ViewEvidence.edge_free`)."""
     L, W, _ = grid.shape
     noise = 0.0
     cam = grid.pose.inverse().apply(frame.pose.t)
@@ -343,21 +345,30 @@ def _view(frame: DepthFrame, grid: BinGrid, cfg: HeightmapConfig) -> ViewEvidenc
         cam = cam - shift
     z_max = grid.inner_size[2] + cfg.max_above_rim_m
     band = _wall_margin(xyz, steep, grid, cfg)
-    measured, shadow = _bin_and_shadow(
-        xyz, steep, cam, grid.cell, L, W, band, z_max, cfg.edge_step_m, cfg.missing_edge_px, cfg.edge_sliver_m
-    )
     walls = _wall_shadow(cam, grid)
-    shadow = np.maximum(shadow, np.where(walls > 0.0, walls, -np.inf))
-    # a cell reaching into the dropped wall band with no point of its own bounds nothing: the
-    # band's points and the rays they would start are gone (a box top there stood over the
-    # walls' and the rays' shadow, 37 mm against 103 in the paper's corner); its neighbours fill it
-    shadow = np.where(_in_band(grid, band) & ~np.isfinite(measured), -np.inf, shadow)
-    return ViewEvidence(measured, shadow, float(np.isfinite(measured).mean()), noise, passes > 1)
+    walls = np.where(walls > 0.0, walls, -np.inf)
+    in_band = _in_band(grid, band)
+
+    def evidence(sliver: float) -> ViewEvidence:
+        measured, shadow = _bin_and_shadow(
+            xyz, steep, cam, grid.cell, L, W, band, z_max, cfg.edge_step_m, cfg.missing_edge_px, sliver
+        )
+        shadow = np.maximum(shadow, walls)
+        # a cell reaching into the dropped wall band with no point of its own bounds nothing: the
+        # band's points and the rays they would start are gone (a box top there stood over the
+        # walls' and the rays' shadow, 37 mm against 103 in the paper's corner); its neighbours fill it
+        shadow = np.where(in_band & ~np.isfinite(measured), -np.inf, shadow)
+        return ViewEvidence(measured, shadow, float(np.isfinite(measured).mean()), noise, passes > 1)
+
+    view = evidence(cfg.edge_sliver_m)
+    return replace(view, edge_free=evidence(cfg.memory_sliver_m)) if edge_free else view
 
 
-def usable_views(frames: DepthFrame | Sequence[DepthFrame], grid: BinGrid, cfg: HeightmapConfig):
-    """Each frame's view of the bin, and why a frame was left out (its depth does not match its
-    camera, has no valid pixel, or sees less than `min_coverage` of the bin)."""
+def usable_views(frames: DepthFrame | Sequence[DepthFrame], grid: BinGrid, cfg: HeightmapConfig,
+                 edge_free: bool = False):
+    """Each frame's view of the bin (with `edge_free`, each also read without its points near
+    cells' sides: `_view`), and why a frame was left out (its depth does not match its camera,
+    has no valid pixel, or sees less than `min_coverage` of the bin)."""
     views, problems = [], []
     for f in [frames] if isinstance(frames, DepthFrame) else list(frames):
         depth = np.asarray(f.depth)
@@ -366,7 +377,7 @@ def usable_views(frames: DepthFrame | Sequence[DepthFrame], grid: BinGrid, cfg: 
         elif not valid_depth(depth).any():
             problems.append(f"{f.name or 'frame'}: no valid depth pixels")
         else:
-            view = _view(f, grid, cfg)
+            view = _view(f, grid, cfg, edge_free)
             if view.coverage < cfg.min_coverage:
                 problems.append(f"{f.name or 'frame'}: sees only {view.coverage:.0%} of the bin")
             else:
