@@ -1,4 +1,4 @@
-"""Hand-worked pieces of the episode loop: metres to cells, yaw errors."""
+"""Hand-worked pieces of the episode loop: metres to cells, yaw errors, what the judge reads."""
 
 from __future__ import annotations
 
@@ -223,3 +223,31 @@ def test_the_attempts_of_the_item_an_episode_ends_on_are_in_its_record():
     record = ep.record("unpickable", wall_s=0.0, setup_s=0.0)
     assert record.end_pick_attempts_failed == tried and record.items == []
     ep.cameras.close()
+
+
+@pytest.mark.parametrize("truly_full", [False, True])
+def test_a_no_fit_on_a_map_read_full_is_judged_false_where_the_true_bin_has_room(truly_full):
+    """The judge of a `no_fit` end reads the simulator's surface, not the map: the first item,
+    really picked and measured, meets a map that reads the whole bin full. In an empty bin that
+    is a false no-fit; where the true surface is full too (put there for the test), a true one."""
+    from dataclasses import replace
+
+    from cell.config import CellConfig, PileConfig
+    from cell.episode import Episode
+    from cell.episode_config import EpisodeConfig
+    from cell.episode.sensing import EpisodeSensing
+
+    ep = Episode(CellConfig(pile=PileConfig(min_boxes=4, fill_ratio=0.0)), EpisodeConfig(policy="bestfit", noise="none"))
+    full = ep.bin_size[2]
+
+    def look_full():
+        view = EpisodeSensing.look_at_bin(ep)
+        assert not isinstance(view, str) and not view.truth.any()  # nothing placed yet
+        read_full = np.full_like(view.planned_on, full)
+        view = replace(view, planned_on=read_full, hm=replace(view.hm, heightmap=read_full))
+        return replace(view, truth=np.full_like(view.truth, ep.frame.grid[2] * ep.frame.cell)) if truly_full else view
+
+    ep.look_at_bin = look_full
+    assert ep.step(0) == "no_fit"
+    assert ep.false_no_fit is (not truly_full)
+    assert not ep.items and not ep.failures
