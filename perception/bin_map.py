@@ -294,7 +294,10 @@ def build_map(frames: DepthFrame | Sequence[DepthFrame], grid: BinGrid, memory: 
     # box's foot a hidden floor cell's few points read 2-4 mm, a whole cell up after rounding
     points = np.where(np.isfinite(fused.points), fused.points, 0.0)
     filled = np.minimum(bound, np.where(points <= mem + fused.tolerance, mem, points))
-    heights = np.where(explained, filled, bound)
+    # so is a seen floor where the robot put nothing: the bin's floor is known, and the highest of
+    # a view's noisy floor points reads 2-3.4 mm, a cell up (a row of a hole the item needed)
+    floor = seen & (mem == 0.0) & (bound <= fused.tolerance)
+    heights = np.where(explained, filled, np.where(floor, 0.0, bound))
     hm = HeightmapResult(
         ok=True, reason="; ".join(problems), heightmap=heights_to_cells(heights, grid.cell, H, margin / grid.cell),
         heights_m=heights, observed=fused.observed, occluded=~seen, coverage=float(fused.observed.mean()),

@@ -94,6 +94,28 @@ def test_a_remembered_edge_seen_in_the_next_cell_leaves_it_free_at_0_cm(scenes):
     assert changed >= 5
 
 
+def test_a_seen_floor_within_the_views_noise_reads_the_floor(scenes):
+    """Under nominal noise the highest of a view's floor points in a cell reads 2-4 mm, a cell
+    up after the 2 mm rounding margin; where the robot put nothing, such a seen reading is the
+    bin's floor. Every seen cell that reads otherwise than the views alone (`build_heightmap`)
+    reads the floor, and is floor on the truth; most of the floor read a cell up comes down."""
+    high = {"views": 0, "map": 0}
+    for sc in scenes:
+        for draw in range(2):
+            frames = hf.noisy(sc.frames, "nominal", (sc.seed, draw))
+            views = build_heightmap(frames, sc.grid, CFG)
+            hm = build_map(frames, sc.grid, remembered(sc), CFG).heightmap
+            shrunk = hf.truth_cells(sc, -hf.TAU_M["nominal"], hm.round_margin_m)
+            strict = hf.truth_cells(sc, 0.0, hm.round_margin_m)
+            seen = ~hm.occluded
+            changed = seen & (hm.heightmap != views.heightmap)
+            assert np.all(hm.heightmap[changed] == 0) and np.all(shrunk[changed] == 0), (sc.seed, draw)
+            floor = seen & (strict == 0)
+            high["views"] += int((views.heightmap[floor] > 0).sum())
+            high["map"] += int((hm.heightmap[floor] > 0).sum())
+    assert high["views"] >= 40 and high["map"] < high["views"] / 4, high
+
+
 def test_a_box_that_settled_lower_than_planned_is_corrected(scenes):
     sc = scenes[0]
     high = [replace(b, base=b.base + 0.02) for b in remembered(sc)]  # planned on an over-read map
