@@ -318,6 +318,12 @@ class PileConfig:
     # shoulder stands 25 cm over the rim; seed 49's pile stood 36 cm over it, and the upper
     # arm knocked its top boxes out of the bin on the first transfer)
     max_above_rim: float = within(0.25, "(0, 2]")
+    # ... and so is one settled with its centre this far over the rim: it lies on the heap, not in
+    # the bin, and the first nudge of a pick slides it over the wall (the e-commerce catalog's
+    # heaps held 2-7 such boxes, and 11 of 20 episodes lost one to the floor, docs/big-boxes.md).
+    # A box still out of the bin or over these after the re-drops is set aside: the operator
+    # keeps it for the next tote (a bin holds the boxes it holds)
+    max_centre_above_rim: float = within(0.0, "[-0.5, 2]")
     settle_time: float = within(6.0, "(0, 60]")  # s of physics at most to let the pile come to rest
 
     def __post_init__(self) -> None:

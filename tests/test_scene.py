@@ -105,6 +105,29 @@ def test_pile_fills_the_packing_bin_and_rests_in_the_source_bin(cell):
     assert np.ptp([s.mass / (np.prod(s.size) * pile.density) for s in cell.boxes_spec]) > 0.2
 
 
+def test_a_heap_of_large_boxes_is_held_to_the_rim_and_its_overflow_set_aside():
+    """Thirty e-commerce parcels overfill the source bin: a box settled with its centre over the
+    rim lies on the heap, where a pick's nudge slides it over the wall. Such boxes are dropped
+    again and, once the bin holds no more, set aside in the parking row off the cell."""
+    def pile(centre_limit):
+        cfg = CellConfig()
+        cfg = dataclasses.replace(cfg, pile=dataclasses.replace(cfg.pile, catalog="ecommerce",
+                                                                max_centre_above_rim=centre_limit))
+        cell = Cell(cfg, seed=0)
+        src = cfg.bins.source
+        rim = cfg.bins.table_height + src.floor_thickness + src.inner_size[2]
+        return cell, rim, cell.true_boxes()
+
+    _, rim, heaped = pile(2.0)  # the top rule alone
+    assert sum(b.location == "source" and b.pos[2] > rim for b in heaped) >= 3
+    cell, rim, boxes = pile(0.0)
+    inside = [b for b in boxes if b.location == "source"]
+    aside = [b for b in boxes if b.location == "elsewhere"]
+    assert len(inside) + len(aside) == len(boxes) and len(aside) >= 3
+    assert all(b.pos[2] <= rim for b in inside)
+    assert all(b.pos[2] < 0.2 and b.speed < 0.002 for b in aside)  # at rest on the floor, below the tables
+
+
 def test_same_seed_same_pile(cell):
     again = Cell(CellConfig(), seed=0)
     np.testing.assert_array_equal(again.data.qpos, cell.data.qpos)

@@ -3,8 +3,9 @@
 Part of building the scene (before the cell starts): boxes wait in a parking row on
 the floor, each wave of `WAVE` boxes is put above the current pile top with a random
 orientation, and physics (`mj_step`) does the rest. Boxes that bounce out of the bin, or
-come to rest towering more than `pile.max_above_rim` over its rim, are dropped again. The
-result depends only on the generator state.
+come to rest towering more than `pile.max_above_rim` over its rim (or with their centre over
+it, `pile.max_centre_above_rim`), are dropped again, and after `MAX_REDROPS` set aside in
+the parking row. The result depends only on the generator state.
 """
 
 from __future__ import annotations
@@ -67,11 +68,15 @@ class PileDropper:
         self.data.qpos[a : a + 3], self.data.qpos[a + 3 : a + 7] = pos, quat
         self.data.qvel[v : v + 6] = 0.0
 
+    def _parking(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        """Box i's place (position, quaternion) in the parking row on the floor, off the cell."""
+        x = -self.config.physics.scene_half_width + 0.2 + 0.25 * (i % 8)
+        y = -1.0 + 0.25 * (i // 8)
+        return np.array([x, y, self.radius[i]]), np.array([1.0, 0, 0, 0])
+
     def _park(self) -> None:
-        for i, r in enumerate(self.radius):
-            x = -self.config.physics.scene_half_width + 0.2 + 0.25 * (i % 8)
-            y = -1.0 + 0.25 * (i // 8)
-            self._set_pose(i, np.array([x, y, 0.0 + r]), np.array([1.0, 0, 0, 0]))
+        for i in range(len(self.radius)):
+            self._set_pose(i, *self._parking(i))
 
     def _pile_top(self, dropped: list[int]) -> float:
         tops = [self.data.xpos[self.bodies[i]][2] + self.radius[i] for i in dropped if self.in_bin(i)]
@@ -83,9 +88,14 @@ class PileDropper:
         return bool(inside_xy and p[2] > self.floor_z - 0.01)
 
     def towers(self, i: int) -> bool:
-        """Whether box i's top stands more than `pile.max_above_rim` over the bin's rim."""
+        """Whether box i's top stands more than `pile.max_above_rim` over the bin's rim, or its
+        centre more than `pile.max_centre_above_rim`."""
+        rim, p = self.floor_z + self.inner[2], self.config.pile
         top = box_top(self.model, self.data, self.bodies[i], self.model.body_geomadr[self.bodies[i]])
-        return top > self.floor_z + self.inner[2] + self.config.pile.max_above_rim
+        return top > rim + p.max_above_rim or self.data.xpos[self.bodies[i]][2] > rim + p.max_centre_above_rim
+
+    def misplaced(self, dropped: list[int]) -> list[int]:
+        return [i for i in dropped if not self.in_bin(i) or self.towers(i)]
 
     def _drop_wave(self, wave: list[int], dropped: list[int], rng: np.random.Generator) -> None:
         # 2 x 2 cells over the bin, second row higher so neighbours never overlap at spawn
@@ -114,12 +124,18 @@ class PileDropper:
             self._drop_wave(order[start : start + WAVE], dropped, rng)
         for _ in range(MAX_REDROPS):
             self.settle(self.config.pile.settle_time)
-            out = [i for i in dropped if not self.in_bin(i) or self.towers(i)]
+            out = self.misplaced(dropped)
             if not out:
                 return
             for start in range(0, len(out), WAVE):
                 self._drop_wave(out[start : start + WAVE], [i for i in dropped if i not in out], rng)
         self.settle(self.config.pile.settle_time)
+        aside = self.misplaced(dropped)
+        if aside:  # the bin is full: these wait for the next tote, in the parking row
+            for i in aside:
+                self._set_pose(i, *self._parking(i))
+            mujoco.mj_forward(self.model, self.data)
+            self.settle(self.config.pile.settle_time)
 
     def settle(self, max_seconds: float) -> None:
         chunk = 0.1
