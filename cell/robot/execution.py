@@ -28,6 +28,10 @@ MONITOR_EVERY = 5  # physics steps between checks of the carried box's contact f
 UNWRAP_MARGIN = np.pi / 2  # rad a transfer leaves a joint from its range limit
 IN_POSITION_POLL_S = 0.02  # how often the in-position check reads the TCP
 ZERO_DWELL_S = 0.05  # standing still before the sensor is zeroed: the stop's ringing decays
+# a guarded stop counts once the still arm reads it after this long (`_guarded_line`), at most
+# after this many stops that faded: then it counts as it is
+CONFIRM_S = 0.05
+MAX_UNCONFIRMED = 3
 
 
 @dataclass
@@ -139,6 +143,23 @@ class Execution:
         traj = time_scale(path, self.model.opt.timestep, motion, float(np.linalg.norm(end.pos - start.pos)), speed)
         self._execute(traj, monitor, stop, watch)
         return None
+
+    def _guarded_line(self, start: TcpPose, end: TcpPose, speed: float, monitor: _Monitor,
+                      stop: Callable[[], bool]) -> tuple[str | None, bool]:
+        """`_line` to `end` guarded by `stop`: (failure, whether it stopped). A stop counts where
+        the arm, standing still, still reads it `CONFIRM_S` later; one that fades goes on down (a
+        1.2 kg box swinging on the cup after a transfer read a passing 7.6 N push with nothing
+        under it, and was let go 25 cm over the heap: e-commerce seed 7, docs/big-boxes.md)."""
+        for _ in range(MAX_UNCONFIRMED + 1):
+            t0 = self.data.time
+            failure = self._line(start, end, speed, monitor=monitor, stop=stop)
+            if failure or monitor.dropped or self.stopped_at is None or self.stopped_at < t0:
+                return failure, False
+            self._hold(CONFIRM_S, monitor)
+            if monitor.dropped or stop():
+                return None, True
+            start = self._current_pose()
+        return None, True
 
     def _carrying_motion(self) -> MotionConfig:
         """The motion limits of the next move: `motion`'s, or with a box in the cup that the

@@ -82,7 +82,7 @@ class Picking(Execution):
                 pressed = self._guard(None)
                 failure = self._line(slow, below, mc.approach_speed, stop=pressed)
             if failure:  # back up out of the pile before anything else moves the arm
-                self._line(self._current_pose(), above, mc.max_tcp_speed)
+                self._rise_empty(point, yaw, region)
         if failure:
             return PickOutcome(False, None, "ik", failure, self.data.time - t0)
         touched = pressed()
@@ -91,7 +91,7 @@ class Picking(Execution):
             # where the encoders say the descent stopped: well short of the face, the tool met
             # something else on the way (a neighbour over the face's edge, a wall)
             short = float((self.tcp_pose()[0] - point) @ up)
-            self._line(self._current_pose(), above, mc.max_tcp_speed)
+            self._rise_empty(point, yaw, region)
             if touched and short > BLOCKED_SHORT_M:
                 return PickOutcome(False, None, "blocked", f"the descent met something {1000 * short:.0f} mm above the face",
                                    self.data.time - t0)
@@ -199,7 +199,7 @@ class Picking(Execution):
             let_go = f"; it let go on the way back down ({back.dropped})" if back.dropped else ""
             self.suction.release()
             self._hold(mc.release_dwell, _Monitor())
-            self._line(self._current_pose(), lifted, mc.max_tcp_speed)
+            self._rise_empty(point, yaw, region)
             if failure:
                 return "ik", f"lifting box {box}: {failure}; put back{let_go}"
             if carried:
@@ -305,10 +305,10 @@ class Picking(Execution):
         failure = self._transfer(above, "source", monitor=mon, toward=down)
         if not (failure or mon.dropped):  # down until the pile pushes back: it carries the box
             set_down = self._guard(mon)
-            failure = self._line(above, down, mc.in_bin_speed, monitor=mon, stop=set_down)
-        if not (failure or mon.dropped or set_down()):
-            failure = self._line(down, TcpPose(point - [0.0, 0.0, mc.slow_distance], yaw), mc.approach_speed,
-                                 monitor=mon, stop=set_down)
+            failure, stopped = self._guarded_line(above, down, mc.in_bin_speed, mon, set_down)
+            if not (failure or mon.dropped or stopped):
+                failure, _ = self._guarded_line(down, TcpPose(point - [0.0, 0.0, mc.slow_distance], yaw),
+                                                mc.approach_speed, mon, set_down)
         self.put_back_force = mon.max_force
         if mon.dropped:
             return "drop", mon.dropped
@@ -316,8 +316,22 @@ class Picking(Execution):
             return "ik", failure
         self.suction.release()
         self._hold(mc.release_dwell, None)
-        failure = self._line(self._current_pose(), above, mc.max_tcp_speed)
+        failure = self._rise_empty(point, yaw, "source")
         return None if failure is None else ("ik", failure)
+
+    def _rise_empty(self, point: np.ndarray, yaw: float, region: str) -> str | None:
+        """The empty cup straight up out of the pile over `point` (world xy) to the transfer
+        height, or where that is out of reach to the empty cup's (`empty_z`), before anything
+        else moves the arm: the turn that leaves the bin (`_leave_source`) swings the arm at the
+        height it is, and after a lift whose transfer height was out of reach it swept three
+        boxes over the rim from the nest (e-commerce seed 5, docs/big-boxes.md)."""
+        heights = [self.transfer_z[region]] + ([self.empty_z] if region == "source" and self.empty_z < self.transfer_z[region] else [])
+        failure = None
+        for z in heights:
+            failure = self._line(self._current_pose(), TcpPose(np.array([point[0], point[1], z]), yaw), self.config.motion.max_tcp_speed)
+            if failure is None:
+                return None
+        return failure
 
 
 def _tilt_towards_vertical(normal: np.ndarray, tilt: float, turn: float) -> np.ndarray:
