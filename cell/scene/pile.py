@@ -95,6 +95,7 @@ class PileDropper:
         return top > rim + p.max_above_rim or self.data.xpos[self.bodies[i]][2] > rim + p.max_centre_above_rim
 
     def misplaced(self, dropped: list[int]) -> list[int]:
+        """The dropped boxes the bin does not hold: out of it, or towering over its rim."""
         return [i for i in dropped if not self.in_bin(i) or self.towers(i)]
 
     def _drop_wave(self, wave: list[int], dropped: list[int], rng: np.random.Generator) -> None:
