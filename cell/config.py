@@ -30,7 +30,8 @@ from cell.episode_config import EpisodeConfig
 from cell.perception_config import PerceptionConfig
 from cell.planning.clearance import ClearanceConfig
 from cell.robot.force_torque import ForceTorqueConfig
-from cell.scene.catalog import Catalog, check_catalog, is_catalog_file, load_catalog
+from cell.robot.lift import HOLD_SHARE
+from cell.scene.catalog import Catalog, check_catalog, is_catalog_file, fitted_cup, load_catalog, weak_holds
 from perception.picking import PickConfig
 from policy.bounds import REQUIRED, FieldError, check_fields, one_of, read_toml, within
 from policy.dataset import MAX_BIN_SIDE
@@ -149,6 +150,11 @@ class SuctionConfig:
     # not in one 4 ms step (the solver's weld force on a wedged box flips sign from one step
     # to the next, with single-step spikes to 3.5 N m); estimate, 0: every step's raw force
     seal_response_s: float = within(0.02, "[0, 1]")
+    # where `cup_diameter`'s cup would hold some box of the catalog only near its centre (sealed
+    # at the end of its largest face: `fit_cup`), the cell is built with the smallest cup that
+    # holds every box, no larger than seals on every box, as an integrator fits the cup to the
+    # SKUs (the e-commerce catalog's 1.5 kg parcel: 40 mm cup 6/20 episodes, 46 mm 15/20)
+    fit_cup: bool = True
 
     def __post_init__(self) -> None:
         check_fields(self, "suction")
@@ -422,6 +428,39 @@ class PhysicsConfig:
             _require(tc >= 2 * self.timestep, f"physics.{name} time constant {tc} s must be >= 2 x timestep")
 
 
+def fit_cup(suction: SuctionConfig, abort_share: float, catalog: Catalog, density: float) -> tuple[SuctionConfig, str]:
+    """The cup the cell is built with (`SuctionConfig.fit_cup`) and a line for the user where
+    it was fitted or still holds some box only near its centre ("" where it holds every box).
+    A cup holds a box where the box, sealed at the end of its largest face, loads it with at
+    most `HOLD_SHARE` of the lift guard's moment (`abort_share` of the cup's rating): the margin
+    perception's `Tier.WEAK_HOLD` keeps, and the heap's own loads on a lift need. On the
+    e-commerce catalog (docs/big-boxes.md) the smallest cup holding every box at the guard's
+    moment itself (43 mm) succeeded in 9 of 20 episodes, the 46 mm one in 15."""
+
+    def sized(d: float) -> SuctionConfig:
+        return dataclasses.replace(suction, cup_diameter=d)
+
+    def held_moment(d: float) -> float:
+        return HOLD_SHARE * abort_share * sized(d).moment_limit
+
+    def weak(s: SuctionConfig) -> list:
+        return weak_holds(catalog, s.cup_diameter, density, held_moment(s.cup_diameter))
+
+    held = weak(suction)
+    if not held:
+        return suction, ""
+    worst = max(held, key=lambda w: w.moment / w.limit)
+    why = (f"the {1000 * suction.cup_diameter:g} mm cup would hold {worst.label} sealed at the end of its "
+           f"largest face with {worst.moment / worst.limit:.0%} of the moment it may ({worst.moment:.2f} N m of {worst.limit:.2f})")
+    d = fitted_cup(catalog, density, held_moment)
+    if not suction.fit_cup or d <= suction.cup_diameter:
+        return suction, f"catalog {catalog.name}: {why}: expect heavy boxes to fail their lifts"
+    fitted = sized(d)
+    left = f"; it too holds {len(weak(fitted))} box(es) only near their centre" if weak(fitted) else ""
+    return fitted, (f"catalog {catalog.name}: fitted a {1000 * d:g} mm cup: {why}{left} "
+                    f"(suction.fit_cup = false keeps the {1000 * suction.cup_diameter:g} mm one)")
+
+
 @dataclass(frozen=True)
 class CellConfig:
     preset: str = ""  # the shipped preset this cell is (its TOML names itself), "" for the default cell
@@ -439,8 +478,11 @@ class CellConfig:
     staging: StagingConfig = field(default_factory=StagingConfig)  # the shelf (slots = 0: none)
 
     def __post_init__(self) -> None:
-        s, pile = self.suction, self.pile
+        pile = self.pile
         catalog = pile.load_catalog()
+        s, note = fit_cup(self.suction, self.motion.lift_abort_load, catalog, pile.density)
+        object.__setattr__(self, "suction", s)
+        object.__setattr__(self, "cup_note", note)  # not a field: what the CLI tells the user (load_cell_config)
         check_catalog(catalog, self.bins.packing.inner_size, s.cup_diameter, pile.density,
                       ARM_PAYLOAD_KG - TOOL_MASS_KG, s.force_limit)
         boxes = pile.fill_ratio * math.prod(self.bins.packing.inner_size) / catalog.mean_volume

@@ -60,6 +60,36 @@ def test_a_heavy_box_within_the_arm_and_cup_loads_a_heavier_one_is_refused_namin
         _config(tmp_path, "parcel,250,200,150,1.5\nanvil,200,150,100,4.6\n")
 
 
+def test_the_cup_is_fitted_to_a_catalog_whose_heaviest_box_it_would_hold_only_near_its_centre(tmp_path):
+    """Hand-worked: the 1.5 kg parcel (250 x 200 x 150 mm), told mass +30 %, sealed at the end of
+    its 250 mm face with the 40 mm cup whole on it (2 mm margin) hangs 19.13 N x 103 mm = 1.97 N m
+    off the cup: 164 % of what the cup may hold, 0.75 of the guard's 0.8 x 2 N m = 1.20 N m. A
+    47 mm cup holds it (19.13 N x 99.5 mm = 1.90 N m of 0.75 x 0.8 x 2 x (47/40)^3 = 1.95), 46 mm
+    does not (1.91 of 1.82); the catalog's gift cube (50 mm) takes at most 46 mm (2 mm round it)."""
+    ecommerce = CellConfig(pile=PileConfig(catalog="ecommerce"))
+    assert ecommerce.suction.cup_diameter == pytest.approx(0.046)
+    assert "fitted a 46 mm cup" in ecommerce.cup_note and "'parcel_l'" in ecommerce.cup_note
+    assert "164% of the moment it may (1.97 N m of 1.20)" in ecommerce.cup_note
+    assert "it too holds 1 box(es) only near their centre" in ecommerce.cup_note  # the parcel, at 105 %
+    assert dataclasses.replace(ecommerce).suction == ecommerce.suction  # fitting again keeps it
+    assert _config(tmp_path, "parcel,250,200,150,1.5\n").suction.cup_diameter == pytest.approx(0.047)
+    default = CellConfig()
+    assert default.suction.cup_diameter == pytest.approx(0.04) and default.cup_note == ""  # retail: held everywhere
+    assert CellConfig.from_preset("paper").cup_note == ""
+    kept = CellConfig(suction=dataclasses.replace(default.suction, fit_cup=False), pile=PileConfig(catalog="ecommerce"))
+    assert kept.suction.cup_diameter == pytest.approx(0.04) and "expect heavy boxes to fail" in kept.cup_note
+
+
+def test_the_cli_says_which_cup_it_fitted(capsys):
+    from argparse import Namespace
+
+    from cell.commands.episode_args import load_cell_config
+
+    config = load_cell_config(Namespace(catalog="ecommerce"))
+    assert config.suction.cup_diameter == pytest.approx(0.046)
+    assert "gopt-cell: catalog ecommerce: fitted a 46 mm cup" in capsys.readouterr().err
+
+
 def test_a_box_the_arm_cannot_carry_is_one_line_and_exit_2_before_anything_is_written(tmp_path, capsys):
     path = tmp_path / "long.csv"
     path.write_text(f"{HEADER}\nplank,560,100,100,1.0\n")
@@ -144,6 +174,7 @@ def test_a_heavy_box_lifted_off_its_centre_is_told_from_a_stuck_one_by_the_wrist
     from cell.robot.lift import face_candidates, judge_stop
 
     config = _small_pile(_config(tmp_path, "long,300,100,100,1.5\n"), sleep=False)
+    config = dataclasses.replace(config, suction=dataclasses.replace(config.suction, cup_diameter=0.04, fit_cup=False))
     cell = Cell(config, seed=0)
     box = cell.true_box(0)
     assert box.location == "source" and box.tilt_deg < 3.0, box  # lying on a 300 x 100 face

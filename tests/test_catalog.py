@@ -127,7 +127,9 @@ def test_a_box_heavier_than_the_cup_holds_is_rejected(tmp_path):
     heavy = _csv(tmp_path, f"{HEADER},mass_kg\nheavy,150,100,80,4.4\n")  # 43 N: under the arm's payload
     CellConfig(pile=PileConfig(catalog=str(heavy)))  # the 40 mm cup holds 75 N
     with pytest.raises(InputError, match="more than the cup holds"):
-        CellConfig(pile=PileConfig(catalog=str(heavy)), suction=SuctionConfig(cup_diameter=0.03))  # 42 N
+        CellConfig(pile=PileConfig(catalog=str(heavy)), suction=SuctionConfig(cup_diameter=0.03, fit_cup=False))  # 42 N
+    fitted = CellConfig(pile=PileConfig(catalog=str(heavy)), suction=SuctionConfig(cup_diameter=0.03))
+    assert fitted.suction.cup_diameter > 0.03 and fitted.suction.force_limit > 43  # a cup fitted to the box
     with pytest.raises(InputError, match="cup_diameter"):
         SuctionConfig(cup_diameter=0.5)
 

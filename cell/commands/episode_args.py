@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -158,12 +159,15 @@ def load_cell_config(args: argparse.Namespace) -> CellConfig:
     """The cell the flags ask for (`compose_cell_config`), its reach checked."""
     config = compose_cell_config(getattr(args, "cell", None), getattr(args, "config", None),
                                  getattr(args, "catalog", None), getattr(args, "calibration", None))
+    note = config.cup_note  # the cup fitted to the catalog, or one that holds its heaviest boxes only near their centre
     staging = getattr(args, "staging", None)
     if isinstance(staging, int):  # run's one shelf (sweep's list of them is its axis, cell.sweep.grid_jobs)
         config = with_staging(config, staging)
     from cell.robot.reach import check_reach  # MuJoCo: only once the flags are checked
 
     check_reach(config)  # a box the arm can never carry where the cell needs it: one line, exit 2
+    if note:
+        print(f"gopt-cell: {note}", file=sys.stderr)
     return config
 
 

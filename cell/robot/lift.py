@@ -25,12 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cell.scene.catalog import Catalog
+from cell.scene.catalog import GRAVITY, WEIGHT_TOLERANCE, Catalog
 
-GRAVITY = 9.81
-# a SKU's contents vary: the cell takes its told mass within this (the pile's own spread is
-# the simulator's; a catalog states a nominal weight)
-WEIGHT_TOLERANCE = 0.3
 SEEN_TOLERANCE_M = 0.01  # a face seen is at most this larger than the box's (edge bands, noise)
 # a free box's pull reads at least this share of its lowest candidate weight (the rest lies
 # on the pile: still resting, levered, not free)

@@ -23,7 +23,7 @@ import math
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -41,6 +41,10 @@ OPTIONAL_COLUMNS = ("mass_kg", "weight")
 SEAL_MARGIN_M = 0.002
 MAX_SKUS = 10_000
 GRAVITY = 9.81
+# a SKU's contents vary: the cell takes its told mass within this (the pile's own spread is
+# the simulator's, `pile.mass_spread`; a catalog states a nominal weight)
+WEIGHT_TOLERANCE = 0.3
+MIN_CUP_M, MAX_CUP_M = 0.01, 0.1  # the cups a cell is fitted with (`suction.cup_diameter`'s range)
 
 
 @dataclass(frozen=True)
@@ -261,6 +265,48 @@ def check_catalog(catalog: Catalog, bin_inner: Sequence[float], cup_diameter: fl
         if kg * GRAVITY > max_pull_n:
             raise InputError(f"catalog {catalog.name}: {label} weighs {kg:.2f} kg, more than the cup holds "
                              f"({max_pull_n:.0f} N)")
+
+
+@dataclass(frozen=True)
+class WeakHold:
+    """A box whose heaviest (told mass and `WEIGHT_TOLERANCE`) would load the cup past the lift
+    guard's moment, sealed at the end of its largest face and hanging upright."""
+
+    label: str
+    moment: float  # N m it would load the cup with there
+    limit: float  # N m the guard stops a lift at
+
+
+def weak_holds(catalog: Catalog, cup_diameter: float, density: float, stop_moment: float) -> list[WeakHold]:
+    """The boxes a cup of `cup_diameter` would hold only near their centre (`WeakHold`). On a
+    heap the cup seals where a face is clear, not where its box's centre is: an integrator fits
+    a cup that holds each box sealed anywhere on its largest face (the face it is picked by
+    most), its whole disk on it. `stop_moment` is the guard's limit for that cup, N m."""
+    weak = []
+    for size, mass in catalog.extremes():
+        kg = mass if mass is not None else float(np.prod(size)) * density
+        lever = max(0.0, max(size) / 2 - cup_diameter / 2 - SEAL_MARGIN_M)
+        moment = kg * (1.0 + WEIGHT_TOLERANCE) * GRAVITY * lever
+        if moment > stop_moment:
+            weak.append(WeakHold(box_label(catalog, size), moment, stop_moment))
+    return weak
+
+
+def largest_sealing_cup(catalog: Catalog) -> float:
+    """m, the largest cup, in whole mm and at most `MAX_CUP_M`, whose disk with `SEAL_MARGIN_M`
+    round it fits the largest face of every box the catalog can draw."""
+    shorter = min(sorted(size)[1] for size, _ in catalog.extremes())
+    return min(MAX_CUP_M, math.floor(round(1000 * (shorter - 2 * SEAL_MARGIN_M), 6)) / 1000)
+
+
+def fitted_cup(catalog: Catalog, density: float, held_moment: Callable[[float], float]) -> float:
+    """m, the cup a cell built for `catalog` is fitted with: the smallest, in whole mm, that holds
+    every box sealed anywhere on its largest face within `held_moment(d)` N m (`weak_holds`; a
+    smaller cup seals on more of a heap's partly covered faces), or where none does, the largest
+    that seals on every box (`largest_sealing_cup`)."""
+    largest = largest_sealing_cup(catalog)
+    sizes = [d / 1000 for d in range(int(round(1000 * MIN_CUP_M)), int(round(1000 * largest)) + 1)]
+    return next((d for d in sizes if not weak_holds(catalog, d, density, held_moment(d))), largest)
 
 
 def box_label(catalog: Catalog, size: tuple[float, float, float]) -> str:
