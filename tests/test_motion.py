@@ -77,6 +77,28 @@ def test_time_scaling_respects_limits():
     np.testing.assert_allclose(slow.q[-1], line[-1], atol=1e-12)
 
 
+def test_a_line_whose_joint_steps_jump_near_a_singularity_keeps_the_joints_speed_smooth():
+    """Seed 8's lift, e-commerce (docs/big-boxes.md): 30 TCP centimetres at 0.02 rad of the
+    elbow each, then one at 0.14 rad (the arm stretching straight). Timed per waypoint, the
+    elbow's reference speed stepped five-fold at that waypoint, and the velocity feed-forward
+    jerked the held box at 50 N; timed by the joints' travel it changes by no more than the
+    acceleration limit allows, and the TCP still keeps below its speed."""
+    cfg, dt = MotionConfig(), 0.004
+    steps = [0.02] * 30 + [0.14]
+    line = [np.array([0.0, 0.0, e, 0, 0, 0]) for e in np.concatenate([[0.0], np.cumsum(steps)])]
+    traj = time_scale(line, dt, cfg, tcp_length=0.31, tcp_speed=0.1)
+    np.testing.assert_allclose(traj.q[-1], line[-1], atol=1e-12)
+    ref_speed = traj.qd[:, 2]
+    assert np.abs(np.diff(ref_speed)).max() <= cfg.max_joint_accel * dt * 1.001
+    assert np.abs(ref_speed).max() <= cfg.max_joint_speed * 1.001
+    tcp = np.concatenate([[0.0], np.full(31, 0.01)])  # m of TCP per waypoint
+    tcp_at = np.interp(traj.q[:, 2], np.concatenate([[0.0], np.cumsum(steps)]), np.cumsum(tcp))
+    assert np.diff(np.concatenate([[0.0], tcp_at])).max() / dt <= 0.1 * 1.001
+    # a path whose steps do not jump is timed per waypoint, as before
+    even = time_scale(line[:31], dt, cfg, tcp_length=0.3, tcp_speed=0.1)
+    assert abs(even.duration_steps * dt - 3.0) < 0.2
+
+
 def test_unreachable_bin_placement_is_input_error():
     far = dataclasses.replace(BinsConfig(), packing=BinConfig(center_xy=(0.0, -1.2), inner_size=(0.56, 0.365, 0.21)))
     with pytest.raises(InputError, match="unreachable"):

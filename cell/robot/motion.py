@@ -24,6 +24,8 @@ import numpy as np
 from cell.config import MotionConfig
 
 IK_DT = 0.05  # s per IK iteration: with the velocity limit it bounds each step
+# a path's largest joint step past this many times its median one is timed by the joints' travel (`time_scale`)
+STEP_JUMP = 2.0
 
 
 DOWN = np.array([0.0, 0.0, -1.0])
@@ -168,18 +170,42 @@ def time_scale(
 
     The path parameter u runs over the waypoint index; its speed and acceleration are
     bounded so that no joint exceeds the limits on any segment, and, for Cartesian
-    paths of total TCP length `tcp_length`, the TCP stays below `tcp_speed`.
+    paths of total TCP length `tcp_length` (in equal TCP steps), the TCP stays below
+    `tcp_speed`. Where the joint steps grow abruptly along the path (the arm nearing a
+    singularity: a lift whose last centimetre stretched the elbow 0.14 rad against 0.02 per
+    centimetre before), a constant pace per waypoint would step the joints' speed up
+    five-fold at one waypoint, and the velocity feed-forward would jerk the box off the cup
+    (e-commerce seed 8, docs/big-boxes.md): u runs over the joints' travel there instead, and
+    the TCP slows where the joints must move more for it.
     """
     pts = np.asarray(path, dtype=float)
     if len(pts) == 1:
         pts = np.vstack([pts, pts])
     deltas = np.abs(np.diff(pts, axis=0)).max(axis=1)
     peak = max(float(deltas.max()), 1e-9)
-    vmax = config.max_joint_speed / peak
-    amax = config.max_joint_accel / peak
-    length = float(len(pts) - 1)
-    if tcp_length is not None and tcp_length > 1e-9:
-        vmax = min(vmax, (tcp_speed or config.max_tcp_speed) * length / tcp_length)
+    by_travel = len(deltas) > 2 and peak > STEP_JUMP * float(np.median(deltas))
+    speed = tcp_speed or config.max_tcp_speed
+    if by_travel:  # u in radians of the joints' travel: every joint within 1 rad per unit of u
+        steps = np.maximum(deltas, 1e-12)
+        vmax, amax = config.max_joint_speed, config.max_joint_accel
+        if tcp_length is not None and tcp_length > 1e-9:  # the TCP is fastest where the joints move least
+            vmax = min(vmax, speed * float(steps[deltas > 1e-9].min()) * len(deltas) / tcp_length)
+    else:  # u in waypoints
+        steps = np.ones(len(deltas))
+        vmax, amax = config.max_joint_speed / peak, config.max_joint_accel / peak
+        if tcp_length is not None and tcp_length > 1e-9:
+            vmax = min(vmax, speed * len(deltas) / tcp_length)
+    u, ud = _trapezoid(float(steps.sum()), vmax, amax, dt)
+    ends = np.concatenate([[0.0], np.cumsum(steps)])
+    idx = np.minimum(np.searchsorted(ends, u, side="right") - 1, len(pts) - 2)
+    frac = ((u - ends[idx]) / steps[idx])[:, None]
+    q = pts[idx] + frac * (pts[idx + 1] - pts[idx])
+    qd = (pts[idx + 1] - pts[idx]) * (ud / steps[idx])[:, None]
+    return Trajectory(q=q, qd=qd)
+
+
+def _trapezoid(length: float, vmax: float, amax: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """(u, du/dt) every `dt` of a rest-to-rest move over `length` at most `vmax` and `amax`."""
     t_acc = vmax / amax
     if amax * t_acc**2 > length:  # triangular profile
         t_acc = np.sqrt(length / amax)
@@ -192,8 +218,4 @@ def time_scale(
         np.where(t > t_total - t_acc, length - 0.5 * amax * (t_total - t) ** 2, 0.5 * amax * t_acc**2 + vmax * (t - t_acc)),
     )
     ud = np.where(t < t_acc, amax * t, np.where(t > t_total - t_acc, amax * (t_total - t), vmax))
-    idx = np.minimum(np.floor(u).astype(int), len(pts) - 2)
-    frac = (u - idx)[:, None]
-    q = pts[idx] + frac * (pts[idx + 1] - pts[idx])
-    qd = (pts[idx + 1] - pts[idx]) * ud[:, None]
-    return Trajectory(q=q, qd=qd)
+    return u, ud
