@@ -38,7 +38,7 @@ def stand_in(monkeypatch):
         ep.tried.append(k)
         return ep.outcome(k)
 
-    def put_back(picked, failed):
+    def put_back(picked, failed, later=False):
         failed.append(picked.face)
         return True
 
@@ -115,12 +115,13 @@ def _held(ep: episode.Episode, box: int) -> PickOutcome:
 
 def test_a_box_standing_taller_than_the_bin_is_deep_is_put_back_and_another_picked(stand_in):
     """A long box on its end in the pile (measured 25 cm tall, the packing bin is 21 cm
-    deep) is put back where it was picked and its face left out; the next box is packed."""
+    deep) is put back where it was picked and its face left out; the next box is packed, and
+    the next item picks another box before it tries that face again (it lies on its end still)."""
     ep, put_back = stand_in, []
     del ep.measure_held, ep.put_back  # the episode's own, on a stand-in station and put-back
     ep.pile = [np.array([0.3, 0.4, 0.8]), np.array([0.5, 0.4, 0.8])]
     ep.outcome = lambda k: _held(ep, (3, 5)[k])
-    heights = iter([0.25, 0.10])
+    heights = iter([0.25, 0.10, 0.12])
     ep.measure = lambda: BoxMeasurement(True, "", length=0.3, width=0.08, height=next(heights))
     ep.cell.put_back = lambda point, yaw: put_back.append(point[0]) or None
     box, m, why = ep.pick_and_measure()
@@ -128,6 +129,7 @@ def test_a_box_standing_taller_than_the_bin_is_deep_is_put_back_and_another_pick
     assert put_back == [pytest.approx(0.3)]  # the standing box went back where it was picked
     assert ep.tried == [0, 1]  # and its face is left out of the next pick
     assert [(a["kind"], a["tier"]) for a in ep.attempts] == [("too_tall", "clear")]
+    assert ep.pick_and_measure()[0] == 5 and ep.tried == [0, 1, 1]  # the standing box waits (the stand-in's pile stays)
 
 
 def test_a_box_the_cup_lets_go_of_on_the_way_to_the_station_is_a_dropped_box(stand_in):

@@ -96,7 +96,7 @@ class EpisodePicking:
                     return box, m, ""
             if kind != "failure":
                 self.attempts.append({"kind": kind, "tier": str(target.tier), "detail": why[:MAX_DETAIL]})
-            if kind == "failure" or (box is not None and not self.put_back(picked, failed)):
+            if kind == "failure" or (box is not None and not self.put_back(picked, failed, later=kind == "too_tall")):
                 return None, None, "failure"
         return None, None, why if box is not None else f"unpickable: {why}"
 
@@ -191,9 +191,11 @@ class EpisodePicking:
                                    f"{1000 * self.frame.inner_size[2]:.0f} mm deep")
         return m, "", ""
 
-    def put_back(self, picked: Picked, failed: list[tuple[np.ndarray, float]]) -> bool:
-        """Put the held box back where it was picked, its face left out for this item; False
-        (a failure recorded) where that failed."""
+    def put_back(self, picked: Picked, failed: list[tuple[np.ndarray, float]], later: bool = False) -> bool:
+        """Put the held box back where it was picked, its face left out for this item, and with
+        `later` for the next items too (a box standing taller than the packing bin on the face
+        it was picked by lies back on that face: e-commerce seed 5 began five items in a row
+        with the same bottle box picked by its end); False (a failure recorded) where that failed."""
         failure = self.cell.put_back(picked.point, picked.tool_yaw)
         self.carried(self.cell.put_back_force)
         if failure:
@@ -202,4 +204,6 @@ class EpisodePicking:
             return False
         self.cell.park()
         failed.append(picked.face)
+        if later:
+            self.later.append((*picked.face, Tier.LATER))
         return True
