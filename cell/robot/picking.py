@@ -173,6 +173,15 @@ class Picking(Execution):
         for a, b, speed, stop in ((start, unstuck, mc.unstick_speed, overloaded), (unstuck, clear, rise_speed, overloaded),
                                   (clear, lifted, mc.max_tcp_speed, None)):
             failure = self._line(a, b, speed, monitor=mon, stop=stop)
+            if failure and b is lifted and not mon.dropped:
+                # the transfer height is out of reach over the pick (the far side of the bin, a
+                # box that may hang 25 cm): the box, clear of its nest, rises over the bin's middle
+                # instead, nearer the arm's base. Put back, two such boxes were pushed onto the
+                # wall's top and over it (e-commerce seeds 8 and 15, docs/big-boxes.md)
+                lo, hi = source_interior(self.config)
+                middle = TcpPose(np.array([*(lo + hi) / 2, lifted.pos[2]]), yaw)
+                if self._transfer(middle, region, monitor=mon) is None:
+                    failure, lifted = None, middle
             if failure or loads or mon.dropped:
                 break
             if b is clear and look is not None:
