@@ -14,6 +14,7 @@ from cell.ideal import run_cycles
 from cell.scene.catalog import load_catalog, standing_heights
 from cell.robot.reach import check_reach
 from cell.scene.bins import rim_z
+from cell.robot.motion import IKFailure, TcpPose
 from cell.sim import Cell
 from cli_helpers import cli_rejection
 from policy.errors import InputError
@@ -285,3 +286,30 @@ def test_a_small_box_of_a_large_catalog_is_measured_past_the_arms_shoulder(tmp_p
         assert np.allclose((m.length, m.width, m.height), (0.1, 0.1, 0.1), atol=0.003), (m.length, m.width, m.height)
     finally:
         ep.cameras.close()
+
+
+def test_a_box_whose_transfer_height_is_out_of_reach_over_it_rises_over_the_bins_middle(tmp_path):
+    """A box at the far side of the source bin, lifted clear, with the transfer height 1.42 m
+    (a heap and a box that may hang 25 cm): out of the arm's reach over the box, within it over
+    the bin's middle. Put back, two such boxes were pushed onto the wall's top and over it
+    (e-commerce seeds 8 and 15); the box now rises over the middle, and the pick succeeds."""
+    from cell.scene.bins import source_interior
+
+    config = _small_pile(_config(tmp_path, "mailer,220,160,60,0.35\n"), sleep=False)
+    cell = Cell(config, seed=0)
+    m, d = cell.model, cell.data
+    lo, hi = source_interior(config)
+    adr = m.jnt_qposadr[m.body_jntadr[cell.box_bodies[0]]]
+    d.qpos[adr : adr + 7] = [0.24, hi[1] - 0.09, config.bins.table_height + config.bins.source.floor_thickness + 0.03, 1, 0, 0, 0]
+    d.qvel[:] = 0.0
+    cell.settle(2.0)
+    box = cell.true_box(0)
+    assert box.tilt_deg < 2.0, box
+    cell.transfer_z["source"] = 1.42
+    far = TcpPose(np.array([*box.top_center[:2], 1.42]), 0.0)
+    assert isinstance(cell.ik.solve(far, cell.seeds["source"], cell.seeds["source"]), IKFailure)  # out of reach over it
+    outcome = cell.pick(0, box.top_center, 0.0)
+    assert outcome.ok and cell.held == 0, outcome
+    tcp, _ = cell.tcp_pose()
+    np.testing.assert_allclose(tcp[:2], (lo + hi) / 2, atol=0.01)
+    assert tcp[2] == pytest.approx(1.42, abs=0.01)
