@@ -31,7 +31,7 @@ from cell.perception_config import PerceptionConfig
 from cell.planning.clearance import ClearanceConfig
 from cell.robot.force_torque import ForceTorqueConfig
 from cell.robot.lift import HOLD_SHARE
-from cell.scene.catalog import Catalog, check_catalog, is_catalog_file, fitted_cup, load_catalog, weak_holds
+from cell.scene.catalog import Catalog, WeakHold, check_catalog, fitted_cup, is_catalog_file, load_catalog, weak_holds
 from perception.picking import PickConfig
 from policy.bounds import REQUIRED, FieldError, check_fields, one_of, read_toml, within
 from policy.dataset import MAX_BIN_SIDE
@@ -443,13 +443,13 @@ def fit_cup(suction: SuctionConfig, abort_share: float, catalog: Catalog, densit
     def held_moment(d: float) -> float:
         return HOLD_SHARE * abort_share * sized(d).moment_limit
 
-    def weak(s: SuctionConfig) -> list:
+    def weak(s: SuctionConfig) -> list[WeakHold]:
         return weak_holds(catalog, s.cup_diameter, density, held_moment(s.cup_diameter))
 
-    held = weak(suction)
-    if not held:
+    weak_now = weak(suction)
+    if not weak_now:
         return suction, ""
-    worst = max(held, key=lambda w: w.moment / w.limit)
+    worst = max(weak_now, key=lambda w: w.moment / w.limit)
     why = (f"the {1000 * suction.cup_diameter:g} mm cup would hold {worst.label} sealed at the end of its "
            f"largest face with {worst.moment / worst.limit:.0%} of the moment it may ({worst.moment:.2f} N m of {worst.limit:.2f})")
     d = fitted_cup(catalog, density, held_moment)

@@ -269,26 +269,26 @@ def check_catalog(catalog: Catalog, bin_inner: Sequence[float], cup_diameter: fl
 
 @dataclass(frozen=True)
 class WeakHold:
-    """A box whose heaviest (told mass and `WEIGHT_TOLERANCE`) would load the cup past the lift
-    guard's moment, sealed at the end of its largest face and hanging upright."""
+    """A box whose heaviest (told mass and `WEIGHT_TOLERANCE`) would load the cup past the
+    moment it may hold, sealed at the end of its largest face and hanging upright."""
 
     label: str
     moment: float  # N m it would load the cup with there
-    limit: float  # N m the guard stops a lift at
+    limit: float  # N m the cup may hold
 
 
-def weak_holds(catalog: Catalog, cup_diameter: float, density: float, stop_moment: float) -> list[WeakHold]:
+def weak_holds(catalog: Catalog, cup_diameter: float, density: float, held_moment: float) -> list[WeakHold]:
     """The boxes a cup of `cup_diameter` would hold only near their centre (`WeakHold`). On a
     heap the cup seals where a face is clear, not where its box's centre is: an integrator fits
     a cup that holds each box sealed anywhere on its largest face (the face it is picked by
-    most), its whole disk on it. `stop_moment` is the guard's limit for that cup, N m."""
+    most), its whole disk on it. `held_moment`: N m that cup may hold."""
     weak = []
     for size, mass in catalog.extremes():
         kg = mass if mass is not None else float(np.prod(size)) * density
         lever = max(0.0, max(size) / 2 - cup_diameter / 2 - SEAL_MARGIN_M)
         moment = kg * (1.0 + WEIGHT_TOLERANCE) * GRAVITY * lever
-        if moment > stop_moment:
-            weak.append(WeakHold(box_label(catalog, size), moment, stop_moment))
+        if moment > held_moment:
+            weak.append(WeakHold(box_label(catalog, size), moment, held_moment))
     return weak
 
 
