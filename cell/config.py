@@ -456,7 +456,8 @@ def fit_cup(suction: SuctionConfig, abort_share: float, catalog: Catalog, densit
     if not suction.fit_cup or d <= suction.cup_diameter:
         return suction, f"catalog {catalog.name}: {why}: expect heavy boxes to fail their lifts"
     fitted = sized(d)
-    left = f"; it too holds {len(weak(fitted))} box(es) only near their centre" if weak(fitted) else ""
+    still_weak = weak(fitted)
+    left = f"; it too holds {len(still_weak)} box(es) only near their centre" if still_weak else ""
     return fitted, (f"catalog {catalog.name}: fitted a {1000 * d:g} mm cup: {why}{left} "
                     f"(suction.fit_cup = false keeps the {1000 * suction.cup_diameter:g} mm one)")
 

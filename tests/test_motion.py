@@ -97,6 +97,9 @@ def test_a_line_whose_joint_steps_jump_near_a_singularity_keeps_the_joints_speed
     # a path whose steps do not jump is timed per waypoint, as before
     even = time_scale(line[:31], dt, cfg, tcp_length=0.3, tcp_speed=0.1)
     assert abs(even.duration_steps * dt - 3.0) < 0.2
+    # and so is one that stands still (no step to time by)
+    still = time_scale([line[0]] * 4, dt, cfg, tcp_length=0.03, tcp_speed=0.1)
+    np.testing.assert_allclose(still.q[-1], line[0], atol=1e-12)
 
 
 def test_unreachable_bin_placement_is_input_error():

@@ -183,7 +183,8 @@ def time_scale(
         pts = np.vstack([pts, pts])
     deltas = np.abs(np.diff(pts, axis=0)).max(axis=1)
     peak = max(float(deltas.max()), 1e-9)
-    by_travel = len(deltas) > 2 and peak > STEP_JUMP * float(np.median(deltas))
+    # (not `peak`, floored for the division: a path that stands still is timed per waypoint)
+    by_travel = len(deltas) > 2 and float(deltas.max()) > STEP_JUMP * float(np.median(deltas))
     speed = tcp_speed or config.max_tcp_speed
     if by_travel:  # u in radians of the joints' travel: every joint within 1 rad per unit of u
         steps = np.maximum(deltas, 1e-12)
