@@ -132,3 +132,37 @@ def test_a_box_the_arm_hides_is_seen_from_over_the_nadir_and_put_back(tmp_path, 
             assert stick.pos[2] > ep.cell.true_box(ep.carton).pos[2]  # truth, to judge only
     finally:
         ep.cameras.close()
+
+
+def test_a_box_something_came_along_with_goes_back_down_until_the_pile_carries_it(tmp_path):
+    """What came along may fall into the nest while the box is held up: here the tile is set
+    there (by hand) as the look reports something carried. The way back down is guarded: the
+    carton stops on the tile and is let go there, instead of being driven into its old place
+    through it (two boxes pressed back into their nests tipped over the wall: e-commerce seeds
+    26 and 32, docs/big-boxes.md)."""
+    ep, floor, height, tall = _pile_of_two(tmp_path, "name,length_mm,width_mm,height_mm\ncarton,170,100,60\ntile,110,60,50\n")
+    cell = ep.cell
+    nest = floor + [0.0, 0.0, height / 2]
+    _put(cell, ep.carton, nest, _lying(ep, ep.carton, up=0, along=[1, 0, 0]))
+    _put(cell, ep.stick, floor + [0.0, 0.18, tall / 2 + 0.001], _lying(ep, ep.stick, up=0, along=[1, 0, 0]))
+    _settle(ep)
+
+    def look(moved):  # the tile slides into the nest under the lifted carton
+        _put(cell, ep.stick, floor + [0.0, 0.0, tall / 2 + 0.001], _lying(ep, ep.stick, up=0, along=[1, 0, 0]))
+        mujoco.mj_forward(cell.model, cell.data)
+        return "something rose with it"
+
+    pressed = [0.0]
+    cell.on_step.append(lambda: pressed.__setitem__(0, max([pressed[0]] + [f for name, f in cell.box_contacts(ep.carton)
+                                                                              if name == cell.names.boxes[ep.stick]])))
+    try:
+        top = floor + [0.0, 0.0, height]
+        outcome = cell.pick(ep.carton, top, 0.0, look=look)
+        assert not outcome.ok and outcome.failure == "carried", outcome
+        cell.settle(1.0)
+        carton, tile = cell.true_box(ep.carton), cell.true_box(ep.stick)  # truth, to judge only
+        assert carton.pos[2] > floor[2] + tall + height / 2 - 0.01, carton.pos  # it lies on the tile
+        assert tile.location == "source" and np.linalg.norm(tile.pos[:2] - floor[:2]) < 0.02
+        assert pressed[0] < 40.0, pressed  # let go on it, not driven through it
+    finally:
+        ep.cameras.close()

@@ -204,7 +204,12 @@ class Picking(Execution):
             # stopped the lift is near the cup's rating) lets it fall back where it lay, which the
             # record says; where it ends is judged like any box's (`Episode.judge_lost`)
             back = _Monitor()
-            self._line(self._current_pose(), start, mc.lift_speed, monitor=back)
+            if carried:  # what came along may have fallen into the nest: down until the pile carries
+                # the box (pressed straight into it, two tipped over the wall 8-10 cm away:
+                # e-commerce seeds 26 and 32, docs/big-boxes.md)
+                self._guarded_line(self._current_pose(), start, mc.lift_speed, back, self._guard(back))
+            else:
+                self._line(self._current_pose(), start, mc.lift_speed, monitor=back)
             let_go = f"; it let go on the way back down ({back.dropped})" if back.dropped else ""
             self.suction.release()
             self._hold(mc.release_dwell, _Monitor())
