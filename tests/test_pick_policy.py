@@ -108,6 +108,21 @@ def test_an_item_has_one_budget_of_attempts_whatever_fails(stand_in):
     assert why == "unpickable: box 15 loaded the cup; put back"  # what the last attempt said
 
 
+def test_a_face_the_cup_does_not_seal_on_twice_is_left_like_a_stuck_one(stand_in):
+    """A face is tried elsewhere on it after the cup did not seal (a point 4 cm off is outside
+    the first one's retry disk), but after a second miss the face is left, for later items too:
+    the face seen is no single box's top (e-commerce seed 18 tried one five times)."""
+    ep = stand_in
+    ep.pile = [np.array([0.1, 0.45, 0.8]), np.array([0.14, 0.45, 0.8]), np.array([0.065, 0.45, 0.8]),
+               np.array([-0.2, 0.45, 0.8])]  # three points of one face, then another box
+    ep.outcome = lambda k: (PickOutcome(False, None, "no_seal", "box 7: cup footprint not on the face") if k < 3
+                            else PickOutcome(True, k, None))
+    assert ep.pick_and_measure()[0] == 3
+    assert ep.tried == [0, 1, 3]  # not the face's third point
+    assert [a["kind"] for a in ep.attempts] == ["no_seal", "no_seal"]
+    assert ep.pick_and_measure()[0] == 3 and ep.tried == [0, 1, 3, 3]  # the next item picks the other box first
+
+
 def _held(ep: episode.Episode, box: int) -> PickOutcome:
     ep.cell.suction.held = box  # the cup holds it
     return PickOutcome(True, box, None)

@@ -25,6 +25,10 @@ PICK_ATTEMPTS = 16
 # a lift that something came along with
 LEAVE_FACE = ("stuck", "ik", "blocked", "carried")
 RETRY_DISTANCE_M = 0.03  # a retry picks at least this far from a point that did not seal
+# a face the cup did not seal on this many times in one item is left like a stuck one: the face
+# seen is no single box's (two boxes' tops level with each other: e-commerce seed 18 tried one
+# five times, `cup footprint not on the face` each time)
+UNSEALED_FACE = 2
 MAX_DETAIL = 300  # characters of perception's explanation kept in a record
 
 
@@ -56,6 +60,7 @@ class EpisodePicking:
         standing taller than the packing bin is deep, is put back where it was and another
         face tried, as a re-grasp."""
         failed: list[tuple[np.ndarray, float]] = []  # (point, radius) where a pick failed in this item
+        self.unsealed: list[np.ndarray] = []  # where the cup did not seal in this item
         self.attempts, went_over, why, box = [], False, "", None
         self.retry = None  # a retry left by the last item's last attempt is not this item's
         for _ in range(PICK_ATTEMPTS):
@@ -109,8 +114,9 @@ class EpisodePicking:
         the pile seen to `TUBE_BLOCKED`; one stuck in the pile, out of the arm's or the wrist's
         reach, blocked or carried to `FAILED`, and to `LATER` for the next items (`self.later`,
         until a pick there succeeds: the pile changes around it); one that did not seal is
-        tried elsewhere on it first. A face of `TUBE_BLOCKED` or after (nothing earlier is
-        left) is approached without the tube's check."""
+        tried elsewhere on it first, and left like a stuck one after `UNSEALED_FACE` misses. A
+        face of `TUBE_BLOCKED` or after (nothing earlier is left) is approached without the
+        tube's check."""
         err = self.noise.pick()
         point = target.position + [err.dx, err.dy, 0.0]
         whole_face = RETRY_DISTANCE_M + max(target.face.length, target.face.width) / 2
@@ -149,7 +155,10 @@ class EpisodePicking:
                 kind = "stuck"  # no second try there: left as a stuck face
         # out of reach (the box, if sealed, put back) is a face to leave out, like a stuck box; so
         # is a heavy box's face whose retry failed in any way (it went round heavy, no seal, heavy, ...)
-        leave = kind in LEAVE_FACE or self.retrying
+        if kind == "no_seal":
+            self.unsealed.append(target.position)
+        on_face = sum(1 for p in self.unsealed if np.linalg.norm(target.position[:2] - p[:2]) <= whole_face)
+        leave = kind in LEAVE_FACE or self.retrying or (kind == "no_seal" and on_face >= UNSEALED_FACE)
         failed.append((target.position, whole_face if leave else RETRY_DISTANCE_M))
         if leave:
             self.later.append((target.position, whole_face, Tier.LATER))
