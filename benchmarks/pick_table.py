@@ -13,9 +13,10 @@ failed attempts per box (docs/big-boxes.md).
 from __future__ import annotations
 
 import argparse
-import json
 
 import numpy as np
+
+from cell.records import LEFT_SOURCE, read_jsonl
 
 RESAMPLES = 2000
 
@@ -28,18 +29,14 @@ def _ratio(num: np.ndarray, den: np.ndarray, picks: np.ndarray) -> str:
 
 def row(path: str) -> str:
     """The table row of one records file."""
-    by_seed = {}
-    with open(path) as f:
-        for line in f:
-            r = json.loads(line)
-            by_seed[r["seed"]] = r
+    by_seed = {r["seed"]: r for r in read_jsonl(path)}
     rs = [by_seed[s] for s in sorted(by_seed)]
     failed = np.array([sum(len(it["pick_attempts_failed"]) for it in r["items"]) for r in rs], dtype=float)
     end = np.array([len(r.get("end_pick_attempts_failed") or []) for r in rs], dtype=float)
     packed = np.array([r["items_packed"] for r in rs], dtype=float)
     sim = np.array([r["sim_s"] for r in rs], dtype=float)
     picks = np.random.default_rng(0).integers(0, len(rs), (RESAMPLES, len(rs)))
-    dragged = sum(any("left the source bin" in x["detail"] for x in r["failures"]) for r in rs)
+    dragged = sum(any(LEFT_SOURCE in x["detail"] for x in r["failures"]) for r in rs)
     cup = sum(1 for r in rs for x in r["failures"] if "suction" in x["detail"])
     ok = [r for r in rs if r["success"]]
     util = 100 * np.mean([r["utilization"] for r in rs])

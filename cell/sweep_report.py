@@ -18,7 +18,7 @@ import numpy as np
 
 from cell.code_identity import short_label
 from cell.episode_config import ADAPTIVE, buffer_label
-from cell.records import FAILURE_KINDS
+from cell.records import FAILURE_KINDS, LEFT_SOURCE
 from policy.files import atomic_output
 
 Z95 = 1.959964
@@ -250,7 +250,7 @@ def episode_end(record: dict[str, Any]) -> tuple[str, str] | None:
             return PICK_SIDE, "dropped in the pick"
         if detail.startswith("put back:"):
             return PICK_SIDE, "dropped putting a box back"
-        if "left the source bin without the cup" in detail:
+        if LEFT_SOURCE in detail:
             return PICK_SIDE, "dropped (a box off the heap)"
         return PICK_SIDE, "dropped while carried"
     if kind == "ik" and detail.startswith("put back:"):

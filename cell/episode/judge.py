@@ -9,7 +9,7 @@ import numpy as np
 from cell.episode_config import describe_buffer
 from cell.failures import OUTCOME_KINDS, judge_neighbours, judge_placed
 from cell.ground_truth import true_utilization
-from cell.records import Failure
+from cell.records import LEFT_SOURCE, Failure
 
 if TYPE_CHECKING:
     from cell.episode.placing import Placed
@@ -48,7 +48,7 @@ class EpisodeJudging:
             self.outside_at_start = frozenset(lost)
             return False
         if lost and not any(f.item == item and f.kind == "dropped" for f in self.failures):  # not the cup's own drop
-            self.failures += [Failure(item, "dropped", f"box {i} left the source bin without the cup and fell outside the bins")
+            self.failures += [Failure(item, "dropped", f"box {i} {LEFT_SOURCE} and fell outside the bins")
                               for i in sorted(lost)]
         return bool(lost)
 

@@ -155,10 +155,12 @@ class EpisodePicking:
                 kind = "stuck"  # no second try there: left as a stuck face
         # out of reach (the box, if sealed, put back) is a face to leave out, like a stuck box; so
         # is a heavy box's face whose retry failed in any way (it went round heavy, no seal, heavy, ...)
+        unsealed_face = False
         if kind == "no_seal":
             self.unsealed.append(target.position)
-        on_face = sum(1 for p in self.unsealed if np.linalg.norm(target.position[:2] - p[:2]) <= whole_face)
-        leave = kind in LEAVE_FACE or self.retrying or (kind == "no_seal" and on_face >= UNSEALED_FACE)
+            on_face = sum(1 for p in self.unsealed if np.linalg.norm(target.position[:2] - p[:2]) <= whole_face)
+            unsealed_face = on_face >= UNSEALED_FACE
+        leave = kind in LEAVE_FACE or self.retrying or unsealed_face
         failed.append((target.position, whole_face if leave else RETRY_DISTANCE_M))
         if leave:
             self.later.append((target.position, whole_face, Tier.LATER))
