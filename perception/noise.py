@@ -159,15 +159,36 @@ def _hidden_kernel(shifted, valid):  # pragma: no cover - compiled
     return blocked
 
 
-def noisy_depth(depth: np.ndarray, f_px: float, cfg: NoiseConfig, rng: np.random.Generator) -> np.ndarray:
-    """A real sensor's version of a rendered depth image (missing pixels = 0)."""
-    depth = np.asarray(depth, dtype=np.float32)
+@dataclass(frozen=True)
+class SceneLoss:
+    """What a sensor loses of one rendered depth image whatever the draw: the pixels with no
+    depth or hidden from the second imager (`lost`), and the band along depth steps where a
+    pixel goes missing by chance (`edge`). Found once for all the exposures of a render."""
+
+    valid: np.ndarray
+    lost: np.ndarray
+    edge: np.ndarray | None
+
+
+def scene_loss(depth: np.ndarray, f_px: float, cfg: NoiseConfig) -> SceneLoss:
+    """`SceneLoss` of a rendered depth image (float32, missing pixels = 0)."""
     valid = valid_depth(depth)
     lost = ~valid
     if cfg.stereo_baseline_m > 0:
         lost |= _stereo_occlusion(depth, valid, f_px, cfg.stereo_baseline_m)
-    if cfg.edge_missing_prob > 0:
-        lost |= _edge_band(depth, valid, cfg.edge_jump_m, cfg.edge_width_px) & (rng.random(depth.shape) < cfg.edge_missing_prob)
+    edge = _edge_band(depth, valid, cfg.edge_jump_m, cfg.edge_width_px) if cfg.edge_missing_prob > 0 else None
+    return SceneLoss(valid, lost, edge)
+
+
+def noisy_depth(depth: np.ndarray, f_px: float, cfg: NoiseConfig, rng: np.random.Generator,
+                loss: SceneLoss | None = None) -> np.ndarray:
+    """A real sensor's version of a rendered depth image (missing pixels = 0); `loss`: its
+    `scene_loss`, where already found."""
+    depth = np.asarray(depth, dtype=np.float32)
+    loss = scene_loss(depth, f_px, cfg) if loss is None else loss
+    valid, lost = loss.valid, loss.lost.copy()
+    if loss.edge is not None:
+        lost |= loss.edge & (rng.random(depth.shape) < cfg.edge_missing_prob)
     if cfg.missing_rate > 0:
         lost |= rng.random(depth.shape) < cfg.missing_rate
     z = np.where(valid, depth, 0.0).astype(np.float64)
@@ -221,6 +242,7 @@ class SensorNoise:
         self.cfg = cfg
         self.rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
         self._calibration: dict[str, Pose] = {}
+        self._scene: tuple[DepthFrame, SceneLoss] | None = None  # the last render and its loss (`frame`)
 
     def calibration(self, camera: str) -> Pose:
         if camera not in self._calibration:
@@ -228,8 +250,11 @@ class SensorNoise:
         return self._calibration[camera]
 
     def frame(self, frame: DepthFrame) -> DepthFrame:
-        """The frame as the system gets it: noisy depth, and the pose it believes in."""
-        depth = noisy_depth(frame.depth, frame.intrinsics.fx, self.cfg, self.rng)
+        """The frame as the system gets it: noisy depth, and the pose it believes in. The
+        exposures of one render (the same `frame` again) share its `scene_loss`."""
+        if self._scene is None or self._scene[0] is not frame:
+            self._scene = (frame, scene_loss(np.asarray(frame.depth, dtype=np.float32), frame.intrinsics.fx, self.cfg))
+        depth = noisy_depth(frame.depth, frame.intrinsics.fx, self.cfg, self.rng, self._scene[1])
         pose = frame.pose.compose(self.calibration(frame.name))
         return replace(frame, depth=depth, pose=pose)
 

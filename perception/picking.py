@@ -132,6 +132,7 @@ WAITS = {  # why a face waits for the one chosen, by its tier
 HIGHER_CHOSEN = "a higher face was chosen"
 PACKS_BETTER = "a face whose box packs better was chosen"
 PACK_MARGIN = 0.05  # a face must score this much better than the highest one to be preferred
+X_BUCKET_M = 0.005  # m, the columns `PointsByX` sorts a frame's points into
 
 
 @dataclass(frozen=True)
@@ -354,21 +355,31 @@ def _off_walls(xy: np.ndarray, grid: BinGrid, margin: float) -> np.ndarray:
 
 
 class PointsByX:
-    """Points (N, 3) sorted by x once, so those over a box of the bin floor are found by
-    bisection: a pick tests each of some 40 faces twice against all the frame's points."""
+    """Points (N, 3) bucketed once into `X_BUCKET_M` columns along x, so those over a box of the
+    bin floor are found by bisection: a pick tests each of some 40 faces twice against all the
+    frame's points. The buckets' small integer keys sort by radix (a stable sort of the 300 000
+    points' float x took a quarter of the pick's time)."""
 
     def __init__(self, points: np.ndarray):
         self.points = points
-        self.order = np.argsort(points[:, 0], kind="stable")
-        self.x, self.y = points[self.order, 0], points[self.order, 1]
+        x = points[:, 0]
+        self.origin = float(np.nanmin(x)) if len(x) else 0.0
+        with np.errstate(invalid="ignore"):
+            keys = np.where(np.isfinite(x), np.floor((x - self.origin) / X_BUCKET_M), np.iinfo(np.int16).max)
+        keys = np.minimum(keys, np.iinfo(np.int16).max).astype(np.int16)
+        self.order = np.argsort(keys, kind="stable")
+        self.keys = keys[self.order]
+        self.x, self.y = x[self.order], points[self.order, 1]
 
     def within(self, lo: np.ndarray, size: np.ndarray) -> np.ndarray:
-        """The points over [lo, lo + size), in their given order: bisection finds those with
-        lo[0] <= x < hi[0], and their y (kept in x's order) picks among them before gathering."""
+        """The points with lo <= (x, y) < lo + size, in their given order: bisection finds the
+        buckets the x range spans, and x and y (kept in the buckets' order) pick among them
+        before gathering."""
         hi = lo + size
-        first, end = np.searchsorted(self.x, [lo[0], hi[0]], side="left")
-        y = self.y[first:end]
-        return self.points[np.sort(self.order[first:end][(y >= lo[1]) & (y < hi[1])])]
+        first, end = np.searchsorted(self.keys, [np.floor((lo[0] - self.origin) / X_BUCKET_M),
+                                                 np.floor((hi[0] - self.origin) / X_BUCKET_M) + 1], side="left")
+        x, y = self.x[first:end], self.y[first:end]
+        return self.points[np.sort(self.order[first:end][(x >= lo[0]) & (x < hi[0]) & (y >= lo[1]) & (y < hi[1])])]
 
 
 def _higher_points(face: TopFace, seen: PointsByX, lo: np.ndarray, size: np.ndarray, cfg: PickConfig) -> np.ndarray:

@@ -118,3 +118,14 @@ def test_profiles_and_overrides_are_validated():
         noise_profile("nominal", sigma=1.0)
     with pytest.raises(InputError, match=">= 0"):
         NoiseConfig(depth_quantum_m=-1.0)
+
+
+def test_exposures_of_one_render_are_noised_as_renders_of_their_own_would_be():
+    """The loss a render causes whatever the draw (stereo shadow, edge band) is found once for
+    its exposures: the frames are those of a fresh render each time, and a new render is not
+    given the last one's loss."""
+    near, far = (DepthFrame(step_image(n, 0.9), INTR, Pose(np.eye(3), np.zeros(3)), name="c") for n in (0.7, 0.5))
+    shared, fresh = SensorNoise(NOMINAL, 4), SensorNoise(NOMINAL, 4)
+    for scene in (near, near, near, far, far):
+        again = DepthFrame(scene.depth.copy(), scene.intrinsics, scene.pose, name=scene.name)
+        assert np.array_equal(shared.frame(scene).depth, fresh.frame(again).depth)

@@ -13,7 +13,7 @@ from benchmarks import perception_scenes as ps  # noqa: E402
 from cell.cameras import CameraRenderer  # noqa: E402
 from perception.camera import DepthFrame, Pose  # noqa: E402
 from perception.heightmap import BinGrid  # noqa: E402
-from perception.picking import WAITS, PickConfig, Tier, choose_pick  # noqa: E402
+from perception.picking import WAITS, PickConfig, PointsByX, Tier, choose_pick  # noqa: E402
 
 CFG = PickConfig()
 
@@ -194,3 +194,12 @@ def test_the_reach_is_asked_of_a_few_points_a_face_spread_over_it():
     assert res.ok and grid.pose.inverse().apply(res.target.position)[0] > box.center[0] + 0.03
     assert len(asked) <= CFG.reach_checks
     np.testing.assert_allclose(res.target.position, asked[-1])  # the first point reached
+
+
+def test_points_over_a_box_of_the_floor_are_those_a_scan_finds_in_their_order():
+    rng = np.random.default_rng(0)
+    for _ in range(100):
+        pts = rng.normal(size=(int(rng.integers(0, 3000)), 3)) * 0.2
+        lo, size = rng.normal(size=2) * 0.2, rng.uniform(0.0, 0.3, size=2)
+        inside = (pts[:, 0] >= lo[0]) & (pts[:, 0] < lo[0] + size[0]) & (pts[:, 1] >= lo[1]) & (pts[:, 1] < lo[1] + size[1])
+        assert np.array_equal(PointsByX(pts).within(lo, size), pts[inside])
