@@ -227,6 +227,12 @@ class MotionConfig:
     # s holding the box still over the up-looking camera: the swing a fast transfer leaves in
     # the bellows decays (the exposure itself is ~10-30 ms)
     station_dwell: float = within(0.2, "(0, 10]")
+    # after a failed pick the empty arm turns its base out of the source camera's view only as
+    # far as it must (`Station.step_aside`), and the look at the pile filters out the robot's
+    # own pixels, instead of parking over the station: about 2 s less per failed attempt on
+    # the e-commerce catalog; whether its episodes end as well is not settled yet
+    # (docs/big-boxes.md, session 10), so it is off by default
+    step_aside: bool = False
     ik_position_tolerance: float = within(1e-3, "(0, 0.05]")
     ik_orientation_tolerance: float = within(0.005, "(0, 0.5]")  # rad
     ik_max_iterations: int = within(300, "[1, 100000]")

@@ -123,6 +123,7 @@ class Cell(SceneTruth, IdealSensing, Picking, Station, Placing):
         self.hanging = self.catalog.max_edge
         self.gentle = 1.0  # every move with a box in the cup at this share of the speeds (`_carrying_motion`)
         self.lift_stop: LiftStop | None = None  # the wrist's reading where the last lift was stopped
+        self.pile_top = pile_top  # world z, until the overhead camera has measured it (`set_pile_top`)
         self.empty_z = transfer_height(config, "source", pile_top, EMPTY_ABOVE_M)  # the empty cup's, where that is out of reach
         self.transfer_z = {"source": transfer_height(config, "source", pile_top, self.catalog.max_edge),
                            "station": station_height(config, self.catalog.max_edge)}
@@ -140,5 +141,6 @@ class Cell(SceneTruth, IdealSensing, Picking, Station, Placing):
         raise it above where it settled), the box reaching `hanging` below the cup (default: the
         catalog's longest edge; less where the face seen bounds it, `cell.robot.lift`)."""
         self.hanging = self.catalog.max_edge if hanging is None else min(float(hanging), self.catalog.max_edge)
+        self.pile_top = float(top)
         self.transfer_z["source"] = transfer_height(self.config, "source", top, self.hanging)
         self.empty_z = transfer_height(self.config, "source", top, EMPTY_ABOVE_M)

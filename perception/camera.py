@@ -11,6 +11,7 @@ from __future__ import annotations
 import functools
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 
 
@@ -114,3 +115,15 @@ def project(points_world: np.ndarray, intr: Intrinsics, pose: Pose) -> np.ndarra
         u = intr.fx * pc[..., 0] / z + intr.cx
         v = intr.fy * pc[..., 1] / z + intr.cy
     return np.stack([u, v, z], axis=-1)
+
+
+def region_mask(points_world: np.ndarray, intr: Intrinsics, pose: Pose) -> np.ndarray:
+    """(H, W) bool: the pixels inside the convex hull of where `points_world` (N, 3, all in
+    front of the camera) project: what a camera sees of a convex region given by its corners."""
+    uv = project(points_world, intr, pose)
+    if np.any(uv[:, 2] <= 0):
+        raise ValueError("region_mask: a corner lies behind the camera")
+    hull = cv2.convexHull(np.round(uv[:, :2]).astype(np.int32))
+    mask = np.zeros((intr.height, intr.width), np.uint8)
+    cv2.fillConvexPoly(mask, hull, 1)
+    return mask.astype(bool)

@@ -68,8 +68,8 @@ class EpisodePicking:
             if retry is not None:  # a heavy box put back into its own nest: the same look, over its centre of mass
                 frame, target = retry
             else:
-                frame = self.look("source")
-                top = pile_top(frame, self.source_grid, self.cell_config.bins.source.wall_thickness + self.cell.catalog.max_edge / 2)
+                frame = self.look("source", self_filter=self.cell_config.motion.step_aside)  # the arm may stand beside the bin
+                top = pile_top(frame, self.source_grid, self.pile_reach())
                 if top is not None:  # transfers, and the lift out that `can_reach` checks, keep above the pile as measured now
                     self.cell.set_pile_top(top)
                 result = choose_pick(frame, self.source_grid, self.pick_config, lambda p: self.cell.can_reach(p, 0.0),
@@ -150,7 +150,8 @@ class EpisodePicking:
             if kind == "heavy":
                 self.retry = self.heavy_retry(frame, target, detail)
                 if self.retry is not None:
-                    self.cell.park()
+                    if not self.cell_config.motion.step_aside:  # (the retry reuses its look)
+                        self.cell.park()
                     return None, None, kind, f"{detail}; picked again over it, lifted slower"
                 kind = "stuck"  # no second try there: left as a stuck face
         # out of reach (the box, if sealed, put back) is a face to leave out, like a stuck box; so
@@ -164,8 +165,16 @@ class EpisodePicking:
         failed.append((target.position, whole_face if leave else RETRY_DISTANCE_M))
         if leave:
             self.later.append((target.position, whole_face, Tier.LATER))
-        self.cell.park()
+        self.clear_the_view()
         return None, None, kind, detail
+
+    def clear_the_view(self) -> None:
+        """The empty arm out of the source camera's view before the next look at the pile: over
+        the station, or turned aside no further than it must (`motion.step_aside`)."""
+        if self.cell_config.motion.step_aside:
+            self.cell.step_aside(self.source_clear)
+        else:
+            self.cell.park()
 
     def peel(self, face: TopFace, point: np.ndarray) -> float:
         """The share of the lift guard's moment the heaviest box `face` (bin frame) can be would
@@ -213,7 +222,7 @@ class EpisodePicking:
             kind, detail = failure
             self.failures.append(Failure(len(self.items), OUTCOME_KINDS[kind], f"put back: {detail}"))
             return False
-        self.cell.park()
+        self.clear_the_view()
         failed.append(picked.face)
         if later:
             self.later.append((*picked.face, Tier.LATER))

@@ -20,12 +20,14 @@ from typing import Any, Callable
 
 import numpy as np
 
+from cell.cameras import camera_id, camera_intrinsics, camera_pose
 from cell.ground_truth import SLIVER_M, true_heightmap
 from cell.robot.payload import measured_payload
 from cell.robot.placing import Grasp
+from cell.scene.bins import rim_z, source_interior
 from cell.episode.recording import mm
 from perception.bin_map import build_map
-from perception.camera import DepthFrame, Pose
+from perception.camera import DepthFrame, Pose, region_mask
 from perception.carry import came_along
 from perception.heightmap import HeightmapResult, build_heightmap, close_gaps
 from perception.measure import BORDER, HIDDEN, BoxMeasurement, measure_box
@@ -33,6 +35,13 @@ from perception.picking import TopFace
 from perception.station_check import StationCorrection, lip_centre
 from perception.temporal import expose
 from perception.tool_path import SeenSurface, tube_meets
+
+
+# the arm's check of the source camera's view before a look (`EpisodeSensing.source_clear`):
+# its silhouette at this fraction of the camera's resolution, widened by these pixels (4-7 mm
+# each, from a heaped pile's top to the bin's floor)
+CLEAR_VIEW_SCALE = 4
+CLEAR_VIEW_PAD_PX = 2
 
 
 @dataclass(frozen=True)
@@ -64,6 +73,32 @@ class EpisodeSensing:
         own = self.cameras.silhouette(self.cell.data, camera, c.width, c.height, self.cell.robot_geoms,
                                       self.perception.carry.self_padding_px)
         return replace(frame, depth=np.where(own, 0.0, frame.depth).astype(frame.depth.dtype))
+
+    def pile_reach(self) -> float:
+        """m beyond the source bin's inner walls that a look at the pile reads: the walls, and a
+        box perched on one (`perception.picking.pile_top`)."""
+        return self.cell_config.bins.source.wall_thickness + self.cell.catalog.max_edge / 2
+
+    def source_clear(self, q: np.ndarray) -> bool:
+        """Whether the arm at joint angles `q` leaves the source camera's view clear for a look
+        at the pile: its own model rendered there (`CameraRenderer.silhouette`, at
+        1/`CLEAR_VIEW_SCALE` of the camera's resolution, padded by `CLEAR_VIEW_PAD_PX`) covers no
+        pixel of what the look reads (the bin and `pile_reach` around it), up to the catalog's
+        longest edge over the pile's top as last measured (a box put back may lie on it). The
+        arm just beside the wall, read as a box perched on it, raised every transfer over the
+        pile out of reach (e-commerce, 15 `ik` attempts in 60 episodes against 4)."""
+        c = self.cell_config.cameras.source
+        width, height = c.width // CLEAR_VIEW_SCALE, c.height // CLEAR_VIEW_SCALE
+        own = self.cameras.silhouette(self.cell.arm_at(q), "source", width, height, self.cell.robot_geoms, CLEAR_VIEW_PAD_PX)
+        lo, hi = source_interior(self.cell_config)
+        lo, hi = lo - self.pile_reach(), hi + self.pile_reach()
+        top = max(rim_z(self.cell_config, "source"), self.cell.pile_top) + self.cell.catalog.max_edge
+        top = min(top, c.pos[2] - 0.1)  # nothing the look needs lies nearer the camera
+        corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
+                            for z in (self.cell_config.bins.table_height, top)])
+        cam = camera_id(self.cell.model, "source")
+        seen = region_mask(corners, camera_intrinsics(self.cell.model, cam, width, height), camera_pose(self.cell.data, cam))
+        return not np.any(own & seen)
 
     def look_after_lift(self, before: DepthFrame, face: TopFace, moved: np.ndarray) -> str:
         """The look down after a lift: what rose with the box in the cup since `before`, the

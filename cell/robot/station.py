@@ -4,7 +4,9 @@ the arm's own links, which the station's view takes out by depth (`arm_links`)."
 from __future__ import annotations
 
 import dataclasses
+from typing import Callable
 
+import mujoco
 import numpy as np
 
 from cell.robot.execution import UNWRAP_MARGIN, Execution, _Monitor
@@ -12,6 +14,7 @@ from cell.robot.motion import TcpPose, time_scale
 from cell.scene.bins import source_interior
 
 RIDER_ACCEL = 2.0  # m/s^2: under half of what cardboard's friction (0.5 g) holds on a carried box's top
+ASIDE_STEP_RAD = np.radians(5.0)  # the base turns of `Station.step_aside` tried, in these steps
 
 
 class Station(Execution):
@@ -21,6 +24,7 @@ class Station(Execution):
     transfer_z: dict[str, float]
     robot_geoms: np.ndarray
     _arm_links: np.ndarray | None = None  # `arm_links`, once found
+    _kinematics: mujoco.MjData | None = None  # the arm's model at joint angles it may take (`step_aside`)
 
     def arm_links(self) -> np.ndarray:
         """The robot's geoms but the tool's (the cup and tube hang over the box, and the empty
@@ -66,31 +70,73 @@ class Station(Execution):
         heap over the rim (4 of 31 episodes); a straight line out at that height reconfigured
         the arm and swung the box into it. No turn if the TCP is not over the bin, or if the
         base joint would pass its range."""
+        turn = self._turn_out(toward_xy)
+        if turn is not None:
+            self._turn_base(turn, monitor)
+
+    def _turn_out(self, toward_xy: np.ndarray) -> float | None:
+        """The base joint's turn (rad) that makes the TCP, over the source bin, face `toward_xy`;
+        None where the TCP is not over the bin (a held box's reach around it), the first joint
+        is no vertical base joint, or the turn would pass the base's range."""
         pos = self.tcp_pose()[0]
         lo, hi = source_interior(self.config)
         margin = self.catalog.max_edge / np.sqrt(2.0) + self.config.motion.clearance  # a held box's reach
         if np.any(pos[:2] < lo - margin) or np.any(pos[:2] > hi + margin):
-            return
+            return None
         base = np.array(self.config.robot.base_pos[:2], dtype=float)
         heading = lambda xy: float(np.arctan2(xy[1] - base[1], xy[0] - base[0]))  # noqa: E731
         turn = (heading(toward_xy) - heading(pos[:2]) + np.pi) % (2 * np.pi) - np.pi
         axis = self.data.xaxis[self.model.joint(self.names.arm_joints[0]).id]
         if abs(axis[2]) < 0.999:  # an arm whose first joint is no vertical base joint
-            return
+            return None
+        turn *= float(np.sign(axis[2]))
+        return None if abs(self.q_ref[0] + turn) > 2 * np.pi - UNWRAP_MARGIN else turn
+
+    def _turn_base(self, turn: float, monitor: _Monitor | None) -> None:
+        """The base joint alone by `turn` rad, gently: a box riding on the carried one (it lay
+        on it in the pile) stays on while the TCP's acceleration, tangential and centripetal,
+        stays under RIDER_ACCEL (at the arm's full 12 rad/s^2 the turn threw riders over the
+        rim, 5 of 100 episodes)."""
         q = self.q_ref.copy()
-        q[0] += turn * np.sign(axis[2])
-        if abs(q[0]) > 2 * np.pi - UNWRAP_MARGIN:
-            return
-        # gently: a box riding on the carried one (it lay on it in the pile) stays on while the
-        # TCP's acceleration, tangential and centripetal, stays under RIDER_ACCEL (at the arm's
-        # full 12 rad/s^2 the turn threw riders over the rim, 5 of 100 episodes)
-        radius = max(float(np.linalg.norm(pos[:2] - base)), 0.1)
+        q[0] += turn
+        base = np.array(self.config.robot.base_pos[:2], dtype=float)
+        radius = max(float(np.linalg.norm(self.tcp_pose()[0][:2] - base)), 0.1)
         gentle = dataclasses.replace(self.config.motion, max_joint_speed=min(self.config.motion.max_joint_speed, np.sqrt(RIDER_ACCEL / radius)),
                                      max_joint_accel=min(self.config.motion.max_joint_accel, RIDER_ACCEL / radius))
         self._execute(time_scale([self.q_ref, q], self.model.opt.timestep, gentle), monitor)
 
     def park(self) -> None:
-        """Move the arm over the measurement station, out of both overhead cameras' views:
-        after a pick that did not end with a box on its way, the next look at the source
-        bin must see the pile, not the arm above it."""
+        """Move the arm over the measurement station, out of both overhead cameras' views: before
+        a look into the packing bin where the arm was over it, and where no shorter turn clears
+        the source camera's (`step_aside`)."""
         self._to_station(None)
+
+    def step_aside(self, clear: Callable[[np.ndarray], bool]) -> None:
+        """Clear the source camera's view of the bin for the next look at the pile, the cup
+        empty: the base joint turns towards the station no further than `clear` (arm joint
+        angles -> whether the arm leaves that view clear) asks, tried every `ASIDE_STEP_RAD`
+        (not at all where the arm, high over the bin's edge, is already out of the view);
+        where no turn short of the station's heading is clear, the arm parks over the station
+        (`park`). Going all the way there and back took e-commerce picks about 2 s more per
+        failed attempt."""
+        station = np.asarray(self.config.cameras.station.pos[:2], dtype=float)
+        turn = self._turn_out(station)
+        if turn is not None:
+            for step in np.arange(0.0, abs(turn), ASIDE_STEP_RAD):
+                q = self.q_ref.copy()
+                q[0] += np.sign(turn) * step
+                if clear(q):
+                    if step > 0:
+                        self._turn_base(q[0] - self.q_ref[0], None)
+                    return
+        self.park()
+
+    def arm_at(self, q: np.ndarray) -> mujoco.MjData:
+        """The model's kinematics with the arm at joint angles `q` and everything else where it
+        is: for the robot's own model rendered at a pose it may take (a scratch copy, reused)."""
+        if self._kinematics is None:
+            self._kinematics = mujoco.MjData(self.model)
+        self._kinematics.qpos[:] = self.data.qpos
+        self._kinematics.qpos[self.arm_qadr] = q
+        mujoco.mj_kinematics(self.model, self._kinematics)
+        return self._kinematics
