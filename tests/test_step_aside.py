@@ -1,9 +1,10 @@
-"""Stepping aside for the next look at the pile (`motion.step_aside`): after a failed pick the empty arm turns its base
-only as far as takes it out of the source camera's view of the bin (its own model rendered at
-the joint angles it would take, `EpisodeSensing.source_clear`), not all the way to the station.
-Judged on the robot rendered alone at the camera's full resolution, where it stands after the
-move: no pixel of it over the bin nor beside its walls, where the look reads a box perched on one
-(the arm read so raised e-commerce transfers out of reach)."""
+"""Stepping aside for the next look at the pile (`motion.step_aside`): after a failed pick the
+empty arm turns its base only as far as takes it out of the source camera's view of the bin
+(its own model rendered at the joint angles it would take, `EpisodeSensing.source_clear`), not
+all the way to the station. Judged on the robot rendered alone at the camera's full
+resolution, where it stands after the move: no pixel of it over the bin nor beside its walls,
+where the look reads a box perched on one (the arm read so raised e-commerce transfers out of
+reach)."""
 
 import dataclasses
 
