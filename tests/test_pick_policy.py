@@ -44,7 +44,7 @@ def stand_in(monkeypatch):
 
     monkeypatch.setattr(episode.picking, "choose_pick", choose)
     monkeypatch.setattr(episode.picking, "pile_top", lambda *a, **k: None)  # the stand-in sees no frame
-    ep.look = lambda camera: None
+    ep.look = lambda camera, self_filter=False: None
     ep.cell.can_reach = lambda *a, **k: True
     ep.tube_clear = lambda frame, cup: None  # nor a pile for the tool to meet
     ep.cell.approach = lambda point, yaw, normal, clear=None: normal
