@@ -229,10 +229,9 @@ class MotionConfig:
     station_dwell: float = within(0.2, "(0, 10]")
     # after a failed pick the empty arm turns its base out of the source camera's view only as
     # far as it must (`Station.step_aside`), and the look at the pile filters out the robot's
-    # own pixels, instead of parking over the station: about 2 s less per failed attempt on
-    # the e-commerce catalog; whether its episodes end as well is not settled yet
-    # (docs/big-boxes.md, session 10), so it is off by default
-    step_aside: bool = False
+    # own pixels, instead of parking over the station (false): 2.3 s less per packed box on
+    # 120 e-commerce seeds, the episodes ending as well (docs/big-boxes.md, session 10)
+    step_aside: bool = True
     ik_position_tolerance: float = within(1e-3, "(0, 0.05]")
     ik_orientation_tolerance: float = within(0.005, "(0, 0.5]")  # rad
     ik_max_iterations: int = within(300, "[1, 100000]")
