@@ -121,6 +121,7 @@ class Cell(SceneTruth, IdealSensing, Picking, Station, Placing):
         # how far the next box picked may hang below the cup before the station measures it: the
         # catalog's longest edge, or less for the face seen (`set_pile_top`, cell.robot.lift)
         self.hanging = self.catalog.max_edge
+        self.let_go = None
         self.gentle = 1.0  # every move with a box in the cup at this share of the speeds (`_carrying_motion`)
         self.lift_stop: LiftStop | None = None  # the wrist's reading where the last lift was stopped
         self.pile_top = pile_top  # world z, until the overhead camera has measured it (`set_pile_top`)

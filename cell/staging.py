@@ -152,7 +152,7 @@ class Shelf:
             kind, detail = failure
             ep.failures.append(Failure(item, OUTCOME_KINDS[kind], f"put back: {detail}"))
             return "failure"
-        return None
+        return "failure" if ep.judge_let_go(item) else None
 
     def pick_up(self, item: int, slot: int) -> tuple[int, BoxMeasurement] | str:
         """Pick the box on `slot` back (the cup onto where its top should be) and measure it at
@@ -171,6 +171,8 @@ class Shelf:
         if outcome.failure == "drop" or (outcome.ok and ep.cell.held is None):
             ep.failures.append(Failure(item, "dropped", f"staging pick-up from slot {slot}: "
                                                         f"{outcome.detail or ep.cell.last_drop}"))
+            return "failure"
+        if ep.judge_let_go(item):  # let go over its slot
             return "failure"
         if not outcome.ok:  # the cup let go of it on its slot: it stays there and the tote goes on
             self.left_on.add(slot)

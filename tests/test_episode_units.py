@@ -65,6 +65,35 @@ def test_a_box_that_leaves_the_source_bin_without_the_cup_is_a_dropped_box():
     ep.cameras.close()
 
 
+@pytest.mark.parametrize("stops_over_the_pile", [True, False])
+def test_a_box_put_back_let_go_over_the_pile_is_a_dropped_box(stops_over_the_pile):
+    """A put-back whose guarded way down stops in the air (here forced: the guard reads a stop
+    at once) lets the box fall onto the pile; judged against the truth, that is a `dropped`
+    failure and the put-back fails. The same put-back left to its guard sets the box down on
+    the pile: no failure."""
+    from cell.config import CellConfig, PileConfig
+    from cell.episode import Episode
+    from cell.episode.picking import Picked
+    from cell.episode_config import EpisodeConfig
+
+    ep = Episode(CellConfig(pile=PileConfig(min_boxes=4, fill_ratio=0.0)), EpisodeConfig(policy="bestfit", noise="none"))
+    cell = ep.cell
+    box = next(b for b in cell.true_pick_candidates() if b.tilt_deg < 2.0)
+    assert cell.pick(box.index, box.top_center, box.yaw, box.up).ok
+    if stops_over_the_pile:
+        cell._guarded_line = lambda start, end, speed, monitor, stop: (None, True)
+    try:
+        ok = ep.put_back(Picked(box.top_center, box.yaw, (box.top_center, 0.05)), [])
+        assert cell.held is None
+        if stops_over_the_pile:
+            assert not ok and [f.kind for f in ep.failures] == ["dropped"], ep.failures
+            assert f"box {box.index} let go touching nothing" in ep.failures[0].detail
+        else:
+            assert ok and not ep.failures, ep.failures
+    finally:
+        ep.cameras.close()
+
+
 def test_a_plan_the_measured_support_would_not_carry_is_masked_and_the_policy_asked_again():
     """The policy's grid rule calls a footprint more than half on a plateau stable; the cell
     does not when the centre of mass sits on the plateau's (one-cell-wide read) edge."""

@@ -28,8 +28,9 @@ class ScriptedArm(Picking):
         self.lines: list[np.ndarray] = []
         self.transfer_z, self.empty_z = {"source": 1.4, "staging": 1.1}, 1.2
         self.config = SimpleNamespace(motion=SimpleNamespace(max_tcp_speed=1.0))
+        self.payload = None  # the cup empty: guarded moves at the arm's own accelerations
 
-    def _line(self, start, end, speed, monitor=None, stop=None, watch=None):
+    def _line(self, start, end, speed, monitor=None, stop=None, watch=None, accel=1.0):
         if any(abs(end.pos[2] - z) < 1e-9 for z in self.unreachable):
             return "unreachable"
         self.lines.append(end.pos.copy())

@@ -106,6 +106,31 @@ def test_put_back_returns_the_box_to_where_it_was_picked():
     assert np.linalg.norm(after.top_center[:2] - set_down_at) < 0.05  # it may slide a little on the heap
 
 
+def test_a_heavy_box_put_back_is_let_go_on_the_pile_not_over_it():
+    """A 1 kg box carried to the station and put back: the guarded way down starts gently
+    (`GUARD_INERTIA_SHARE`), so the wrist reads no push before the pile carries the box. At
+    full acceleration this one read four pushes that faded in a row and was let go 28 cm over
+    the heap. Judged on the truth: the box touches the pile when the cup lets go."""
+    base = CellConfig()
+    cell = Cell(dataclasses.replace(base, pile=dataclasses.replace(base.pile, catalog="ecommerce")), seed=3)
+    box = next(b for b in cell.true_pick_candidates()
+               if b.tilt_deg < 2.0 and cell.model.body_mass[cell.box_bodies[b.index]] > 0.9)
+    assert cell.pick(box.index, box.top_center, box.yaw, box.up).ok
+    cell.present_at_station()
+    let_go, release = {}, cell.suction.release
+
+    def release_seen():  # truth, to judge only
+        let_go["touching"] = cell._held_touches(cell.suction.held)
+        let_go["bottom_z"] = float(cell.true_box(cell.suction.held).bottom_center[2])
+        release()
+
+    cell.suction.release = release_seen
+    assert cell.put_back(box.top_center, box.yaw) is None
+    assert let_go["touching"], let_go
+    cell.settle(1.0)
+    assert abs(cell.true_box(box.index).bottom_center[2] - let_go["bottom_z"]) < 0.02, let_go  # it did not fall
+
+
 def test_approach_turns_towards_vertical_only_as_far_as_the_cup_seals():
     from cell.robot.picking import APPROACH_TILT_TOLERANCE_DEG, _tilt_towards_vertical
 

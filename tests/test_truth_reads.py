@@ -30,7 +30,7 @@ TRUTH_METHODS = {"true_box", "true_boxes", "true_grasp", "true_payload", "true_p
                  "max_penetration", "physics_warnings", "_location", "_covered", "_blocked"}
 TRUTH_FUNCTIONS = {"true_heightmap", "true_utilization", "fits_on_truth", "box_corners", "fully_inside",
                    "judge_placement", "judge_placed", "judge_neighbours"}
-TRUTH_ATTRIBUTES = {"final", "max_contact_force", "rest_time_s", "put_back_force", "max_pull", "max_moment"}
+TRUTH_ATTRIBUTES = {"final", "max_contact_force", "rest_time_s", "put_back_force", "max_pull", "max_moment", "let_go"}
 # raw MuJoCo state: the true poses, speeds, contacts, forces and masses (`data.time`, the clock, is not)
 DATA_FIELDS = {"xpos", "xquat", "xmat", "xipos", "geom_xpos", "geom_xmat", "qpos", "qvel", "qacc", "cvel",
                "cfrc_ext", "cfrc_int", "contact", "ncon", "efc_force", "sensordata", "qfrc_constraint"}
@@ -54,6 +54,8 @@ ALLOWED = {
     ("cell/episode/recording.py", "EpisodeRecording.record"): "the record: true utilization, boxes lost, MuJoCo's warnings",
     ("cell/episode/judge.py", "EpisodeJudging.show_status"): "the video's text overlay (true utilization)",
     ("cell/episode/judge.py", "EpisodeJudging.judge_lost"): "judges boxes that left the source bin other than in the cup",
+    ("cell/episode/judge.py", "EpisodeJudging.judge_let_go"):
+        "judges a box let go touching nothing over the source bin or the shelf, that then fell",
     ("cell/episode/env.py", "PickAndPackEnv.step"): "the env's reward: the true volume fraction the step added",
     ("cell/video.py", "CellViewRenderer"): "films the scene: the packing bin's box outlines from the true geoms",
     ("cell/export.py", "scene_xml"): "`gopt-cell scene`: writes the scene as it stands (the boxes' true poses)",
@@ -66,7 +68,7 @@ ALLOWED = {
 }
 WHOLE_CLASSES = {name for _, name in ALLOWED if "." not in name and name[0].isupper()}
 # what a truth read inside an allowed function may go into: the judges and recorders themselves
-JUDGING_METHODS = {"carried", "show_status", "judge_lost", "record", "judge_item", "item_record"}
+JUDGING_METHODS = {"carried", "show_status", "judge_lost", "judge_let_go", "record", "judge_item", "item_record"}
 # the simulator (the cell and the robot's moves under physics, whose monitors judge them), the judges, the scene, configs
 SIMULATOR = ("cell/sim.py", "cell/robot/execution.py", "cell/robot/picking.py", "cell/robot/placing.py",
              "cell/robot/station.py")

@@ -52,6 +52,19 @@ class EpisodeJudging:
                               for i in sorted(lost)]
         return bool(lost)
 
+    def judge_let_go(self, item: int) -> bool:
+        """A box the cup let go of over the source bin touching nothing, that has fallen more
+        than `judge.put_back_fall_m` since, was dropped (a guarded way down that stopped over
+        the pile); True where so (the failure recorded). Read once the arm has risen again."""
+        let_go, self.cell.let_go = self.cell.let_go, None
+        if let_go is None or let_go.touching:
+            return False
+        fall = let_go.bottom_z - float(self.cell.true_box(let_go.box).bottom_center[2])
+        if fall <= self.cell_config.judge.put_back_fall_m:
+            return False
+        self.failures.append(Failure(item, "dropped", f"box {let_go.box} let go touching nothing: it fell {1000 * fall:.0f} mm"))
+        return True
+
     def judge_item(self, item: int, box: int, done: Placed, before: dict[int, np.ndarray]) -> tuple[list[Failure], TrueBox]:
         """The placed box on the truth once settled (`judge_placed`) and the earlier ones it moved
         (`judge_neighbours`, from their true positions `before`): the item's failures, and the

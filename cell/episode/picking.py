@@ -143,6 +143,8 @@ class EpisodePicking:
         if outcome.failure == "drop":
             self.failures.append(Failure(len(self.items), "dropped", f"pick: {outcome.detail}"))
             return None, None, "failure", ""
+        if self.judge_let_go(len(self.items)):  # a box put back into its nest over it
+            return None, None, "failure", ""
         kind, detail = outcome.failure, outcome.detail
         if kind == "stuck" and self.cell.lift_stop is not None:  # the wrist against what the face's box can weigh
             kind, why = judge_stop(self.cell.lift_stop, self.candidates)
@@ -221,6 +223,8 @@ class EpisodePicking:
         if failure:
             kind, detail = failure
             self.failures.append(Failure(len(self.items), OUTCOME_KINDS[kind], f"put back: {detail}"))
+            return False
+        if self.judge_let_go(len(self.items)):
             return False
         self.clear_the_view()
         failed.append(picked.face)

@@ -32,6 +32,24 @@ ZERO_DWELL_S = 0.05  # standing still before the sensor is zeroed: the stop's ri
 # after this many stops that faded: then it counts as it is
 CONFIRM_S = 0.05
 MAX_UNCONFIRMED = 3
+# a guarded move with a box in the cup starts gently: its joints accelerate no harder than would
+# load the wrist, through the told payload's inertia on a lever of `GUARD_LEVER_M` (about the
+# arm's reach over the bins), with this share of `ft_sensor.touch_force_n`. At full acceleration
+# the sensor read a 1 kg box's start down as a 7 N push with nothing under it, four stops that
+# faded in a row, and the box was let go 28 cm over the heap (e-commerce seeds 21 and 43,
+# docs/big-boxes.md); a box lighter than 0.3 kg starts as before
+GUARD_INERTIA_SHARE = 0.5
+GUARD_LEVER_M = 0.8
+
+
+@dataclass(frozen=True)
+class LetGo:
+    """A box the cup let go of in the source bin, as the truth had it then: for the judge only
+    (`EpisodeJudging.judge_let_go`), never for a move."""
+
+    box: int
+    bottom_z: float  # m, world: its bottom face's centre
+    touching: bool  # whether it touched anything but the cup
 
 
 @dataclass
@@ -60,6 +78,7 @@ class Execution:
     seeds: dict[str, np.ndarray]
     q_ref: np.ndarray
     on_step: list[Callable[[], None]]
+    let_go: LetGo | None  # the last box let go of over the source bin (`_put_down`), truth for the judge
     gentle: float  # every move with a box in the cup at this share of the speeds (`_carrying_motion`)
 
     def tcp_pose(self) -> tuple[np.ndarray, np.ndarray]:
@@ -104,6 +123,14 @@ class Execution:
         while np.linalg.norm(self.tcp_pose()[0] - target.pos) > mc.in_position_tol and self.data.time < give_up:
             self._hold(IN_POSITION_POLL_S, monitor)
 
+    def _put_down(self) -> None:
+        """Let go of the box in the cup over the source bin, noting for the judge where it was
+        (`let_go`)."""
+        box = self.suction.held
+        if box is not None:
+            self.let_go = LetGo(box, float(self.true_box(box).bottom_center[2]), self._held_touches(box))
+        self.suction.release()
+
     def _held_touches(self, box: int) -> bool:
         d = self.data
         if not d.ncon:
@@ -132,14 +159,17 @@ class Execution:
         return None
 
     def _line(self, start: TcpPose, end: TcpPose, speed: float, monitor: _Monitor | None = None,
-              stop: Callable[[], bool] | None = None, watch: int | None = None) -> str | None:
-        """Straight TCP segment start -> end at most `speed` m/s; `stop` ends it early (guarded move)."""
+              stop: Callable[[], bool] | None = None, watch: int | None = None, accel: float = 1.0) -> str | None:
+        """Straight TCP segment start -> end at most `speed` m/s, the joints' accelerations
+        scaled by `accel`; `stop` ends it early (guarded move)."""
         region = self._region_of(end.pos)
         path = self.ik.line(self.q_ref, start, end, self.seeds[region])
         if isinstance(path, IKFailure):
             return path.message()
         motion = self._carrying_motion()
         speed = speed if motion is self.config.motion else speed * self.gentle
+        if accel < 1.0:
+            motion = dataclasses.replace(motion, max_joint_accel=motion.max_joint_accel * accel)
         traj = time_scale(path, self.model.opt.timestep, motion, float(np.linalg.norm(end.pos - start.pos)), speed)
         self._execute(traj, monitor, stop, watch)
         return None
@@ -150,9 +180,13 @@ class Execution:
         the arm, standing still, still reads it `CONFIRM_S` later; one that fades goes on down (a
         1.2 kg box swinging on the cup after a transfer read a passing 7.6 N push with nothing
         under it, and was let go 25 cm over the heap: e-commerce seed 7, docs/big-boxes.md)."""
+        accel = 1.0
+        if self.payload is not None and self.suction.held is not None and self.payload.mass > 0:
+            touch, mc = self.config.robot.ft_sensor.touch_force_n, self.config.motion
+            accel = min(1.0, GUARD_INERTIA_SHARE * touch / (self.payload.mass * mc.max_joint_accel * GUARD_LEVER_M))
         for _ in range(MAX_UNCONFIRMED + 1):
             t0 = self.data.time
-            failure = self._line(start, end, speed, monitor=monitor, stop=stop)
+            failure = self._line(start, end, speed, monitor=monitor, stop=stop, accel=accel)
             if failure or monitor.dropped or self.stopped_at is None or self.stopped_at < t0:
                 return failure, False
             self._hold(CONFIRM_S, monitor)

@@ -210,16 +210,16 @@ class Picking(Execution):
                 self._guarded_line(self._current_pose(), start, mc.lift_speed, back, self._guard(back))
             else:
                 self._line(self._current_pose(), start, mc.lift_speed, monitor=back)
-            let_go = f"; it let go on the way back down ({back.dropped})" if back.dropped else ""
-            self.suction.release()
+            lost = f"; it let go on the way back down ({back.dropped})" if back.dropped else ""
+            self._put_down()
             self._hold(mc.release_dwell, _Monitor())
             self._rise_empty(point, yaw, region)
             if failure:
-                return "ik", f"lifting box {box}: {failure}; put back{let_go}"
+                return "ik", f"lifting box {box}: {failure}; put back{lost}"
             if carried:
-                return "carried", f"box {box} lifted{' and held up again' if shown else ''}: {carried}; put back{let_go}"
+                return "carried", f"box {box} lifted{' and held up again' if shown else ''}: {carried}; put back{lost}"
             return "stuck", (f"box {box} loaded the cup with {loads[0][0]:.0f} N, {loads[0][1]:.2f} N m lifting it; "
-                             f"put back{let_go}")
+                             f"put back{lost}")
         return None
 
     def _lift_poses(self, start: np.ndarray, up: np.ndarray, yaw: float, region: str = "source") -> tuple[TcpPose, TcpPose]:
@@ -328,7 +328,7 @@ class Picking(Execution):
             return "drop", mon.dropped
         if failure:
             return "ik", failure
-        self.suction.release()
+        self._put_down()
         self._hold(mc.release_dwell, None)
         failure = self._rise_empty(point, yaw, "source")
         return None if failure is None else ("ik", failure)
