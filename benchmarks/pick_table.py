@@ -3,7 +3,8 @@
 One row per records file (one buffer and catalog each, one record per seed kept): successes,
 failed pick attempts per packed box (with the last item's, which packed nothing), simulated
 seconds per packed box, episodes with a box that left the source bin without the cup, boxes
-the cup dropped, true utilization and false no-fits. Each ratio's ± is the standard deviation
+the cup dropped, boxes let go touching nothing that fell (a put-back stopped over the pile),
+true utilization and false no-fits. Each ratio's ± is the standard deviation
 of the ratio of sums over 2000 resamples of the episodes (seed 0): 20 seeds leave 0.18 on the
 failed attempts per box (docs/big-boxes.md).
 
@@ -16,7 +17,7 @@ import argparse
 
 import numpy as np
 
-from cell.records import LEFT_SOURCE, read_jsonl
+from cell.records import LEFT_SOURCE, LET_GO_IN_AIR, read_jsonl
 
 RESAMPLES = 2000
 
@@ -38,6 +39,7 @@ def row(path: str) -> str:
     picks = np.random.default_rng(0).integers(0, len(rs), (RESAMPLES, len(rs)))
     dragged = sum(any(LEFT_SOURCE in x["detail"] for x in r["failures"]) for r in rs)
     cup = sum(1 for r in rs for x in r["failures"] if "suction" in x["detail"])
+    in_air = sum(1 for r in rs for x in r["failures"] if LET_GO_IN_AIR in x["detail"])
     ok = [r for r in rs if r["success"]]
     util = 100 * np.mean([r["utilization"] for r in rs])
     util_ok = 100 * np.mean([r["utilization"] for r in ok]) if ok else float("nan")
@@ -45,7 +47,7 @@ def row(path: str) -> str:
     false_no_fit = sum(bool(r.get("false_no_fit")) for r in rs)
     return (f"| {path} | {sum(r['end_reason'] == 'error' for r in rs)} | {len(ok)}/{len(rs)} | {int(packed.sum())} "
             f"| {_ratio(failed, packed, picks)} | {_ratio(failed + end, packed, picks)} | {_ratio(sim, packed, picks)} "
-            f"| {dragged} | {cup} | {util:.1f} % / {util_ok:.1f} % | {false_no_fit} of {no_fit} |")
+            f"| {dragged} | {cup} | {in_air} | {util:.1f} % / {util_ok:.1f} % | {false_no_fit} of {no_fit} |")
 
 
 def main() -> None:
@@ -54,8 +56,8 @@ def main() -> None:
     args = parser.parse_args()
     print("| records | `error` | successes | packed | failed attempts / packed box | ... with the end item's "
           "| sim s / packed box | episodes with a box dragged out | boxes dropped from the cup "
-          "| true utilization (all / successful) | false `no_fit` |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+          "| boxes let go touching nothing | true utilization (all / successful) | false `no_fit` |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for path in args.records:
         print(row(path))
 

@@ -26,6 +26,8 @@ from policy.errors import InputError
 FAILURE_KINDS = ("collision", "toppled", "displaced", "outside", "misplaced", "dropped", "set_down", "ik")
 # a `dropped` failure's detail names a box that left the source bin other than in the cup (a drag) so
 LEFT_SOURCE = "left the source bin without the cup"
+# ... and so one let go over the source bin or the shelf that fell before it touched anything
+LET_GO_IN_AIR = "let go touching nothing"
 # Fields that measure the host machine rather than the episode: the only ones allowed
 # to differ between two runs of the same seed and config.
 TIMING_FIELDS = ("wall_s", "setup_s", "decision_ms")

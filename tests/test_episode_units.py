@@ -280,3 +280,26 @@ def test_a_no_fit_on_a_map_read_full_is_judged_false_where_the_true_bin_has_room
     assert ep.step(0) == "no_fit"
     assert ep.false_no_fit is (not truly_full)
     assert not ep.items and not ep.failures
+
+
+def test_the_remembered_tier_of_a_point_is_the_latest_of_the_disks_covering_it():
+    """`EpisodePicking.remembered` answers as a scan of every disk would (`choose_pick` asks it
+    for each candidate point): the latest tier among the faces left for later and those failed
+    in this item that cover the point, None where none does."""
+    from types import SimpleNamespace
+
+    from cell.episode.picking import EpisodePicking
+    from perception.picking import Tier
+
+    rng = np.random.default_rng(0)
+    later = [(rng.uniform(-0.3, 0.3, 3), float(rng.uniform(0.02, 0.1)), Tier.LATER) for _ in range(6)]
+    failed = [(rng.uniform(-0.3, 0.3, 3), float(rng.uniform(0.02, 0.1))) for _ in range(4)]
+    tier_at = EpisodePicking.remembered(SimpleNamespace(later=later), failed)
+    disks = later + [(p, r, Tier.FAILED) for p, r in failed]
+    answers = set()
+    for point in rng.uniform(-0.35, 0.35, (2000, 3)):
+        scan = max((t for p, r, t in disks if np.linalg.norm(point[:2] - p[:2]) <= r), default=None)
+        assert tier_at(point) == scan
+        answers.add(scan)
+    assert answers == {None, Tier.LATER, Tier.FAILED}
+    assert EpisodePicking.remembered(SimpleNamespace(later=[]), [])(np.zeros(3)) is None

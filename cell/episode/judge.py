@@ -9,7 +9,7 @@ import numpy as np
 from cell.episode_config import describe_buffer
 from cell.failures import OUTCOME_KINDS, judge_neighbours, judge_placed
 from cell.ground_truth import true_utilization
-from cell.records import LEFT_SOURCE, Failure
+from cell.records import LEFT_SOURCE, LET_GO_IN_AIR, Failure
 
 if TYPE_CHECKING:
     from cell.episode.placing import Placed
@@ -62,7 +62,7 @@ class EpisodeJudging:
         fall = let_go.bottom_z - float(self.cell.true_box(let_go.box).bottom_center[2])
         if fall <= self.cell_config.judge.put_back_fall_m:
             return False
-        self.failures.append(Failure(item, "dropped", f"box {let_go.box} let go touching nothing: it fell {1000 * fall:.0f} mm"))
+        self.failures.append(Failure(item, "dropped", f"box {let_go.box} {LET_GO_IN_AIR}: it fell {1000 * fall:.0f} mm"))
         return True
 
     def judge_item(self, item: int, box: int, done: Placed, before: dict[int, np.ndarray]) -> tuple[list[Failure], TrueBox]:

@@ -49,7 +49,19 @@ class EpisodePicking:
         faces left for later (`self.later`) and those failed in this item (`failed`: (point,
         radius)) that cover a world point; None for none."""
         disks = self.later + [(p, r, Tier.FAILED) for p, r in failed]
-        return lambda point: max((t for p, r, t in disks if np.linalg.norm(point[:2] - p[:2]) <= r), default=None)
+        if not disks:
+            return lambda point: None
+        # one array operation a point: `choose_pick` asks for every candidate point of every
+        # face, 165 000 times in the bench's episode, which a loop over the disks made a third of it
+        centres = np.array([p[:2] for p, _, _ in disks], dtype=float)
+        radii = np.array([r for _, r, _ in disks], dtype=float)
+        tiers = [t for _, _, t in disks]
+
+        def tier_at(point: np.ndarray) -> Tier | None:
+            inside = np.flatnonzero(np.linalg.norm(point[:2] - centres, axis=1) <= radii)
+            return max((tiers[k] for k in inside), default=None)
+
+        return tier_at
 
     def pick_and_measure(self) -> tuple[int | None, BoxMeasurement | None, str]:
         """Pick a box and measure it at the station: (held box, its measurement, "") or
