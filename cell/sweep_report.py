@@ -18,7 +18,7 @@ import numpy as np
 
 from cell.code_identity import short_label
 from cell.episode_config import ADAPTIVE, buffer_label
-from cell.records import FAILURE_KINDS, LEFT_SOURCE
+from cell.records import FAILURE_KINDS, LEFT_SOURCE, LET_GO_IN_AIR
 from policy.files import atomic_output
 
 Z95 = 1.959964
@@ -252,6 +252,8 @@ def episode_end(record: dict[str, Any]) -> tuple[str, str] | None:
             return PICK_SIDE, "dropped putting a box back"
         if LEFT_SOURCE in detail:
             return PICK_SIDE, "dropped (a box off the heap)"
+        if LET_GO_IN_AIR in detail:
+            return PICK_SIDE, "let go over the pile"
         return PICK_SIDE, "dropped while carried"
     if kind == "ik" and detail.startswith("put back:"):
         return PICK_SIDE, "ik putting a box back"

@@ -136,6 +136,7 @@ def test_the_first_failure_decides_how_an_episode_ended():
         (("dropped", "box 20 left the source bin without the cup and fell outside the bins"),
          ("pick", "dropped (a box off the heap)")),
         (("dropped", "box 19: suction moment 3.10 N m > 2.00 N m"), ("pick", "dropped while carried")),
+        (("dropped", "box 4 let go touching nothing: it fell 78 mm"), ("pick", "let go over the pile")),
         (("ik", "put back: no solution"), ("pick", "ik putting a box back")),
         (("ik", "place: no solution"), ("placement", "ik")),
     ]
