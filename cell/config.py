@@ -298,8 +298,8 @@ class JudgeConfig:
     # N: a carrying move (a placement, a put-back) whose box met anything harder than this
     # without failing counts as a dangerous operation (RoboBPP's execution metric)
     dangerous_force_n: float = within(20.0, "(0, 10000]")
-    # m: a box the cup let go of in the source bin (a put-back) touching nothing, that then fell
-    # further than this, was dropped: the guarded way down stopped over the pile, not on it
+    # m: a box the cup let go of over the source bin or the shelf (a put-back) touching nothing,
+    # that then fell further than this, was dropped: the guarded way down stopped over the pile
     put_back_fall_m: float = within(0.05, "(0, 1]")
 
     def __post_init__(self) -> None:

@@ -117,18 +117,11 @@ def test_a_heavy_box_put_back_is_let_go_on_the_pile_not_over_it():
                if b.tilt_deg < 2.0 and cell.model.body_mass[cell.box_bodies[b.index]] > 0.9)
     assert cell.pick(box.index, box.top_center, box.yaw, box.up).ok
     cell.present_at_station()
-    let_go, release = {}, cell.suction.release
-
-    def release_seen():  # truth, to judge only
-        let_go["touching"] = cell._held_touches(cell.suction.held)
-        let_go["bottom_z"] = float(cell.true_box(cell.suction.held).bottom_center[2])
-        release()
-
-    cell.suction.release = release_seen
     assert cell.put_back(box.top_center, box.yaw) is None
-    assert let_go["touching"], let_go
+    let_go = cell.let_go  # the truth as the cup let go (`Execution._put_down`), to judge only
+    assert let_go is not None and let_go.box == box.index and let_go.touching, let_go
     cell.settle(1.0)
-    assert abs(cell.true_box(box.index).bottom_center[2] - let_go["bottom_z"]) < 0.02, let_go  # it did not fall
+    assert abs(cell.true_box(box.index).bottom_center[2] - let_go.bottom_z) < 0.02, let_go  # it did not fall
 
 
 def test_approach_turns_towards_vertical_only_as_far_as_the_cup_seals():

@@ -53,9 +53,10 @@ class EpisodeJudging:
         return bool(lost)
 
     def judge_let_go(self, item: int) -> bool:
-        """A box the cup let go of over the source bin touching nothing, that has fallen more
-        than `judge.put_back_fall_m` since, was dropped (a guarded way down that stopped over
-        the pile); True where so (the failure recorded). Read once the arm has risen again."""
+        """A box the cup let go of over the source bin or the shelf touching nothing, that has
+        fallen more than `judge.put_back_fall_m` since, was dropped (a guarded way down that
+        stopped over the pile); True where so (the failure recorded). Read once the arm has
+        risen again."""
         let_go, self.cell.let_go = self.cell.let_go, None
         if let_go is None or let_go.touching:
             return False

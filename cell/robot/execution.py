@@ -44,8 +44,8 @@ GUARD_LEVER_M = 0.8
 
 @dataclass(frozen=True)
 class LetGo:
-    """A box the cup let go of in the source bin, as the truth had it then: for the judge only
-    (`EpisodeJudging.judge_let_go`), never for a move."""
+    """A box the cup let go of over the source bin or the shelf, as the truth had it then: for
+    the judge only (`EpisodeJudging.judge_let_go`), never for a move."""
 
     box: int
     bottom_z: float  # m, world: its bottom face's centre
@@ -78,7 +78,7 @@ class Execution:
     seeds: dict[str, np.ndarray]
     q_ref: np.ndarray
     on_step: list[Callable[[], None]]
-    let_go: LetGo | None  # the last box let go of over the source bin (`_put_down`), truth for the judge
+    let_go: LetGo | None  # the last box let go of over the source bin or the shelf (`_put_down`), truth for the judge
     gentle: float  # every move with a box in the cup at this share of the speeds (`_carrying_motion`)
 
     def tcp_pose(self) -> tuple[np.ndarray, np.ndarray]:
@@ -124,8 +124,8 @@ class Execution:
             self._hold(IN_POSITION_POLL_S, monitor)
 
     def _put_down(self) -> None:
-        """Let go of the box in the cup over the source bin, noting for the judge where it was
-        (`let_go`)."""
+        """Let go of the box in the cup over the source bin or the shelf, noting for the judge
+        where it was (`let_go`)."""
         box = self.suction.held
         if box is not None:
             self.let_go = LetGo(box, float(self.true_box(box).bottom_center[2]), self._held_touches(box))
