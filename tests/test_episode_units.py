@@ -94,6 +94,26 @@ def test_a_box_put_back_let_go_over_the_pile_is_a_dropped_box(stops_over_the_pil
         ep.cameras.close()
 
 
+@pytest.mark.parametrize("first_fall_m, dropped", [(0.03, False), (0.10, True)])
+def test_a_put_back_box_is_judged_by_its_fall_to_where_it_first_landed(first_fall_m, dropped):
+    """A box let go touching nothing 20 cm over where it now lies: one that touched the pile
+    3 cm down and then tumbled the rest of the way was set down on the pile, not dropped; one
+    that fell 10 cm before touching anything was dropped (`judge.put_back_fall_m` = 5 cm)."""
+    from cell.config import CellConfig, PileConfig
+    from cell.episode import Episode
+    from cell.episode_config import EpisodeConfig
+    from cell.robot.execution import LetGo
+
+    ep = Episode(CellConfig(pile=PileConfig(min_boxes=4, fill_ratio=0.0)), EpisodeConfig(policy="bestfit", noise="none"))
+    try:
+        lies = float(ep.cell.true_box(1).bottom_center[2])
+        ep.cell.let_go = LetGo(1, lies + 0.20, touching=False, landed_z=lies + 0.20 - first_fall_m)
+        assert ep.judge_let_go(0) is dropped and ep.cell.let_go is None
+        assert [f.kind for f in ep.failures] == (["dropped"] if dropped else [])
+    finally:
+        ep.cameras.close()
+
+
 def test_a_plan_the_measured_support_would_not_carry_is_masked_and_the_policy_asked_again():
     """The policy's grid rule calls a footprint more than half on a plateau stable; the cell
     does not when the centre of mass sits on the plateau's (one-cell-wide read) edge."""

@@ -26,14 +26,16 @@ class ScriptedArm(Picking):
         self.stops_at, self.pushed, self.unreachable = list(stops_at), pushed, unreachable
         self.pos = np.zeros(3)
         self.lines: list[np.ndarray] = []
+        self.speeds: list[float] = []
         self.transfer_z, self.empty_z = {"source": 1.4, "staging": 1.1}, 1.2
-        self.config = SimpleNamespace(motion=SimpleNamespace(max_tcp_speed=1.0))
+        self.config = SimpleNamespace(motion=SimpleNamespace(max_tcp_speed=1.0, approach_speed=0.1))
         self.payload = None  # the cup empty: guarded moves at the arm's own accelerations
 
     def _line(self, start, end, speed, monitor=None, stop=None, watch=None, accel=1.0):
         if any(abs(end.pos[2] - z) < 1e-9 for z in self.unreachable):
             return "unreachable"
         self.lines.append(end.pos.copy())
+        self.speeds.append(speed)
         share = self.stops_at.pop(0) if stop is not None and self.stops_at else 1.0
         self.data.time += 0.1
         self.pos = start.pos + share * (end.pos - start.pos)
@@ -59,12 +61,13 @@ def test_a_stop_the_still_arm_still_reads_ends_the_move_there():
     np.testing.assert_allclose(arm.pos, [0.0, 0.0, -0.5])
 
 
-def test_a_stop_that_fades_goes_on_down_and_a_move_that_ran_its_length_did_not_stop():
+def test_a_stop_that_fades_goes_on_down_slowly_and_a_move_that_ran_its_length_did_not_stop():
     passing = lambda t: 0.1 <= t < 0.1 + CONFIRM_S / 2  # noqa: E731  a push that is gone once the arm stands
     arm = ScriptedArm(stops_at=[0.3], pushed=passing)
     failure, stopped = arm._guarded_line(TcpPose(np.zeros(3), 0.0), TcpPose(np.array([0.0, 0.0, -1.0]), 0.0), 0.5,
                                          _Monitor(), arm.guard())
     assert (failure, stopped) == (None, False) and len(arm.lines) == 2  # on from where it stopped, to the end
+    assert arm.speeds == [0.5, 0.1]  # at `approach_speed` once a stop faded
     np.testing.assert_allclose(arm.pos, [0.0, 0.0, -1.0])
 
 

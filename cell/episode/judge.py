@@ -53,14 +53,15 @@ class EpisodeJudging:
         return bool(lost)
 
     def judge_let_go(self, item: int) -> bool:
-        """A box the cup let go of over the source bin or the shelf touching nothing, that has
-        fallen more than `judge.put_back_fall_m` since, was dropped (a guarded way down that
-        stopped over the pile); True where so (the failure recorded). Read once the arm has
-        risen again."""
+        """A box the cup let go of over the source bin or the shelf touching nothing, that fell
+        more than `judge.put_back_fall_m` before it touched anything, was dropped (a guarded way
+        down that stopped over the pile); True where so (the failure recorded). Read once the
+        arm has risen again (a box still in the air then: its fall so far)."""
         let_go, self.cell.let_go = self.cell.let_go, None
         if let_go is None or let_go.touching:
             return False
-        fall = let_go.bottom_z - float(self.cell.true_box(let_go.box).bottom_center[2])
+        landed = let_go.landed_z if let_go.landed_z is not None else float(self.cell.true_box(let_go.box).bottom_center[2])
+        fall = let_go.bottom_z - landed
         if fall <= self.cell_config.judge.put_back_fall_m:
             return False
         self.failures.append(Failure(item, "dropped", f"box {let_go.box} {LET_GO_IN_AIR}: it fell {1000 * fall:.0f} mm"))

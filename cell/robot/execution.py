@@ -40,16 +40,23 @@ MAX_UNCONFIRMED = 3
 # docs/big-boxes.md); a box lighter than 0.3 kg starts as before
 GUARD_INERTIA_SHARE = 0.5
 GUARD_LEVER_M = 0.8
+# the empty arm's guarded stops decelerate at this many times a planned move's joint
+# acceleration (`_brake`); with a box in the cup, at a planned move's
+EMPTY_BRAKE_SHARE = 4.0
 
 
-@dataclass(frozen=True)
+@dataclass
 class LetGo:
-    """A box the cup let go of over the source bin or the shelf, as the truth had it then: for
-    the judge only (`EpisodeJudging.judge_let_go`), never for a move."""
+    """A box the cup let go of over the source bin or the shelf, as the truth had it then and
+    where it first touched something after: for the judge only (`EpisodeJudging.judge_let_go`),
+    never for a move."""
 
     box: int
     bottom_z: float  # m, world: its bottom face's centre
     touching: bool  # whether it touched anything but the cup
+    # bottom_z when it first touched anything but the cup, set by `_execute` (None: not yet);
+    # its fall: one let go a hair over a box's edge that then tumbled down beside it is not a drop
+    landed_z: float | None = None
 
 
 @dataclass
@@ -179,7 +186,9 @@ class Execution:
         """`_line` to `end` guarded by `stop`: (failure, whether it stopped). A stop counts where
         the arm, standing still, still reads it `CONFIRM_S` later; one that fades goes on down (a
         1.2 kg box swinging on the cup after a transfer read a passing 7.6 N push with nothing
-        under it, and was let go 25 cm over the heap: e-commerce seed 7, docs/big-boxes.md)."""
+        under it, and was let go 25 cm over the heap: e-commerce seed 7, docs/big-boxes.md), at
+        no more than `approach_speed`: a box put back at 0.5 m/s struck a neighbour's edge,
+        bounced off it four times and was let go 9 cm over the pile (default cell, seed 24)."""
         accel = 1.0
         if self.payload is not None and self.suction.held is not None and self.payload.mass > 0:
             touch, mc = self.config.robot.ft_sensor.touch_force_n, self.config.motion
@@ -193,6 +202,7 @@ class Execution:
             if monitor.dropped or stop():
                 return None, True
             start = self._current_pose()
+            speed = min(speed, self.config.motion.approach_speed)
         return None, True
 
     def _carrying_motion(self) -> MotionConfig:
@@ -219,6 +229,7 @@ class Execution:
         tcp, rot = d.site_xpos[self.tcp_site], d.site_xmat[self.tcp_site].reshape(3, 3)
         compensate = self.config.robot.gravity_compensation
         act, vadr = _as_slice(self.arm_act), _as_slice(self.arm_vadr)
+        falling = self.let_go if self.let_go is not None and self.let_go.landed_z is None else None
         for k in range(traj.duration_steps):
             d_ctrl[act] = ctrl[k]
             self.q_ref = traj.q[k]
@@ -239,6 +250,8 @@ class Execution:
                 self.suction.track_load()
             for observer in self.on_step:
                 observer()
+            if falling is not None and (falling.touching or self._held_touches(falling.box)):
+                falling.landed_z, falling = float(self.true_box(falling.box).bottom_center[2]), None
             if watch is not None and monitor is not None:
                 v = self.box_vadr[watch]
                 monitor.speeds.append(norm3(qvel[v: v + 3]))
@@ -254,11 +267,29 @@ class Execution:
                 if why:
                     monitor.dropped = self.last_drop = f"box {held}: {why}"
                     return
-            if stop is not None and stop():  # guarded move: stop where the arm is, do not push on
+            if stop is not None and stop():  # guarded move: stop, do not push on
                 self.stopped_at = d.time
-                self.q_ref = d.qpos[self.arm_qadr].copy()
-                d_ctrl[act] = self.q_ref
+                self._brake(monitor, watch)
                 return
+
+    def _brake(self, monitor: _Monitor | None, watch: int | None) -> None:
+        """Stop the arm as a robot's controller stops a guarded move: every joint decelerates
+        together from its speed now to rest, the empty arm at `EMPTY_BRAKE_SHARE` times
+        `motion.max_joint_accel` (a pick's descent stops on the face within a step or two, as it
+        did at once), with a box in the cup at `max_joint_accel` itself, whatever the box (at a
+        heavy box's gentle share of it, `_carrying_motion`, three e-commerce set-downs pressed the
+        packing bin's floor with 41-43 N; at 4x it, 6 of 30 e-commerce episodes peeled the cup,
+        5b56aa4: 8). A stop that held the joints where they stood at once asked the elbow's
+        drive for more than its 150 N m whenever the elbow turned faster than 0.38 rad/s: the
+        clipped torque flipped sign every physics step and never settled, and the wrist read
+        +-24 N of a box in the air (default cell, 0 cm, seed 20, docs/wrist-sensing.md)."""
+        q0, v0 = self.data.qpos[self.arm_qadr].copy(), self.data.qvel[self.arm_vadr].copy()
+        dt = self.model.opt.timestep
+        accel = self.config.motion.max_joint_accel * (EMPTY_BRAKE_SHARE if self.suction.held is None else 1.0)
+        duration = max(float(np.abs(v0).max()) / accel, dt)
+        t = np.minimum(dt * np.arange(1, math.ceil(duration / dt) + 1), duration)[:, None]
+        q = q0 + v0 * t - 0.5 * (v0 / duration) * t ** 2
+        self._execute(Trajectory(q=q, qd=v0 * (1.0 - t / duration)), monitor, None, watch)
 
     def _region_of(self, pos: np.ndarray) -> str:
         centres = regions(self.config)

@@ -79,13 +79,13 @@ class Picking(Execution):
         if not failure:
             failure = self._line(above, slow, mc.max_tcp_speed)
             if not failure:
-                pressed = self._guard(None)
+                pressed, t_down = self._guard(None), self.data.time
                 failure = self._line(slow, below, mc.approach_speed, stop=pressed)
             if failure:  # back up out of the pile before anything else moves the arm
                 self._rise_empty(point, yaw, region)
         if failure:
             return PickOutcome(False, None, "ik", failure, self.data.time - t0)
-        touched = pressed()
+        touched = self.stopped_at is not None and self.stopped_at >= t_down  # the wrist stopped the descent
         seal = self.suction.try_seal()
         if seal.box is None:
             # where the encoders say the descent stopped: well short of the face, the tool met
@@ -310,9 +310,7 @@ class Picking(Execution):
         mc, box = self.config.motion, self.suction.held
         if box is None:
             return None
-        keep = self.catalog.max_edge + 0.01
-        lo, hi = source_interior(self.config)
-        point = np.array([*np.clip(np.asarray(point[:2], dtype=float), lo + keep, hi - keep), point[2]])
+        point = np.array([*away_from_walls(point[:2], *source_interior(self.config), self.catalog.max_edge + 0.01), point[2]])
         above = TcpPose(np.array([point[0], point[1], self.transfer_z["source"]]), yaw)
         down = TcpPose(point + [0.0, 0.0, mc.slow_distance], yaw)
         mon = _Monitor()
@@ -346,6 +344,14 @@ class Picking(Execution):
             if failure is None:
                 return None
         return failure
+
+
+def away_from_walls(xy: np.ndarray, lo: np.ndarray, hi: np.ndarray, keep: float) -> np.ndarray:
+    """`xy` moved at least `keep` from the walls of the interior `lo`..`hi`, or to its middle
+    along an axis narrower than twice that (clipped to crossed bounds, every e-commerce
+    re-grasp went down 19 cm from one wall and 31 cm from the other)."""
+    centre = (lo + hi) / 2
+    return np.clip(np.asarray(xy, dtype=float), np.minimum(lo + keep, centre), np.maximum(hi - keep, centre))
 
 
 def _tilt_towards_vertical(normal: np.ndarray, tilt: float, turn: float) -> np.ndarray:
