@@ -135,7 +135,8 @@ class Execution:
         where it was (`let_go`)."""
         box = self.suction.held
         if box is not None:
-            self.let_go = LetGo(box, float(self.true_box(box).bottom_center[2]), self._held_touches(box))
+            z, touching = float(self.true_box(box).bottom_center[2]), self._held_touches(box)
+            self.let_go = LetGo(box, z, touching, z if touching else None)
         self.suction.release()
 
     def _held_touches(self, box: int) -> bool:
@@ -250,7 +251,7 @@ class Execution:
                 self.suction.track_load()
             for observer in self.on_step:
                 observer()
-            if falling is not None and (falling.touching or self._held_touches(falling.box)):
+            if falling is not None and self._held_touches(falling.box):
                 falling.landed_z, falling = float(self.true_box(falling.box).bottom_center[2]), None
             if watch is not None and monitor is not None:
                 v = self.box_vadr[watch]
